@@ -1,0 +1,180 @@
+"""list[Object3D] <-> vision_msgs / visualization_msgs messages.
+
+Frame: the left rectified camera optical frame (x right, y down, z forward, metres);
+every output header is the left image header. ``BoundingBox3D.center`` is the box's
+**geometric** centre (``y = y_bottom - h/2``), its orientation the rotation ``rotation_y``
+about the camera y axis, and ``size = (l, h, w)`` along the box's own x (heading), y
+(down) and z axes. :func:`box_pose` / :func:`object_from_box_pose` are the one place this
+conversion lives; markers use them too.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from msg_adapters.errors import AdapterError
+from msg_adapters.factory import MessageFactory, RclpyFactory
+from sc_ros.geometry.object3d import Object3D
+
+# Marker type / action constants of visualization_msgs/Marker.
+LINE_LIST, TEXT_VIEW_FACING = 5, 9
+ADD, DELETEALL = 0, 3
+
+_COLOURS = {"Car": (0.1, 0.9, 0.2), "Pedestrian": (1.0, 0.3, 0.1), "Cyclist": (0.2, 0.5, 1.0)}
+# Box edges over the corners of _local_corners (bottom face 0-3, top face 4-7).
+_EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def box_pose(obj: Object3D) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centre xyz, quaternion xyzw, size (l, h, w)) of an object's 3D box, camera frame, metres."""
+    h, w, l = obj.dims
+    centre = obj.location - np.array([0.0, h / 2.0, 0.0])
+    half = obj.rotation_y / 2.0
+    quat = np.array([0.0, math.sin(half), 0.0, math.cos(half)])
+    return centre, quat, np.array([l, h, w])
+
+
+def _yaw_from_quaternion(q: np.ndarray) -> float:
+    """rotation_y of a rotation about the camera y axis (heading = R @ x = (cos ry, 0, -sin ry))."""
+    x, y, z, w = q / np.linalg.norm(q)
+    r00 = 1 - 2 * (y * y + z * z)
+    r20 = 2 * (x * z - w * y)
+    return math.atan2(-r20, r00)
+
+
+def object_from_box_pose(cls: str, score: float, centre: np.ndarray, quat: np.ndarray,
+                         size: np.ndarray) -> Object3D:
+    """Inverse of :func:`box_pose` (alpha recomputed from position and yaw)."""
+    l, h, w = (float(v) for v in size)
+    q = np.asarray(quat, dtype=np.float64)
+    if not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+        raise AdapterError("bbox.center.orientation", "quaternion is zero or not finite")
+    ry = _wrap(_yaw_from_quaternion(q))
+    loc = np.asarray(centre, dtype=np.float64) + np.array([0.0, h / 2.0, 0.0])
+    alpha = _wrap(ry - math.atan2(loc[0], loc[2]))
+    return Object3D(cls=cls, score=score, dims=np.array([h, w, l]), location=loc, rotation_y=ry, alpha=alpha)
+
+
+def _local_corners(size: np.ndarray) -> np.ndarray:
+    """8 corners in the box frame (x heading, y down, z); bottom face (y = +h/2) first."""
+    l, h, w = size / 2.0
+    xs = np.array([l, l, -l, -l])
+    zs = np.array([w, -w, -w, w])
+    bottom = np.stack([xs, np.full(4, h), zs], axis=1)
+    top = bottom * np.array([1.0, -1.0, 1.0])
+    return np.concatenate([bottom, top])
+
+
+def box_corners(obj: Object3D) -> np.ndarray:
+    """8 x 3 corners of the object's box in the camera frame, from the message-space pose."""
+    centre, _, size = box_pose(obj)
+    c, s = math.cos(obj.rotation_y), math.sin(obj.rotation_y)
+    rot = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return _local_corners(size) @ rot.T + centre
+
+
+def _pose(f: MessageFactory, centre: np.ndarray, quat: np.ndarray) -> Any:
+    return f.new("geometry_msgs/msg/Pose",
+                 position=f.new("geometry_msgs/msg/Point", x=float(centre[0]), y=float(centre[1]),
+                                z=float(centre[2])),
+                 orientation=f.new("geometry_msgs/msg/Quaternion", x=float(quat[0]), y=float(quat[1]),
+                                   z=float(quat[2]), w=float(quat[3])))
+
+
+def _hypothesis(f: MessageFactory, obj: Object3D, pose: Any | None) -> Any:
+    hyp = f.new("vision_msgs/msg/ObjectHypothesis", class_id=obj.cls, score=float(obj.score))
+    fields = {"hypothesis": hyp}
+    if pose is not None:
+        fields["pose"] = f.new("geometry_msgs/msg/PoseWithCovariance", pose=pose)
+    return f.new("vision_msgs/msg/ObjectHypothesisWithPose", **fields)
+
+
+def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageFactory | None = None) -> Any:
+    """Detection3DArray: one Detection3D per object; hypothesis pose = box centre pose."""
+    f = factory or RclpyFactory()
+    dets = []
+    for obj in objects:
+        centre, quat, size = box_pose(obj)
+        pose = _pose(f, centre, quat)
+        bbox = f.new("vision_msgs/msg/BoundingBox3D", center=pose,
+                     size=f.new("geometry_msgs/msg/Vector3", x=float(size[0]), y=float(size[1]),
+                                z=float(size[2])))
+        dets.append(f.new("vision_msgs/msg/Detection3D", header=header,
+                          results=[_hypothesis(f, obj, _pose(f, centre, quat))], bbox=bbox))
+    return f.new("vision_msgs/msg/Detection3DArray", header=header, detections=dets)
+
+
+def from_detection3d_array(msg: Any) -> list[Object3D]:
+    """list[Object3D] from a Detection3DArray (best hypothesis per detection)."""
+    out = []
+    for i, det in enumerate(msg.detections):
+        if not det.results:
+            raise AdapterError(f"detections[{i}].results", "no hypothesis")
+        best = max(det.results, key=lambda r: r.hypothesis.score).hypothesis
+        p, o, s = det.bbox.center.position, det.bbox.center.orientation, det.bbox.size
+        out.append(object_from_box_pose(best.class_id, best.score, np.array([p.x, p.y, p.z]),
+                                        np.array([o.x, o.y, o.z, o.w]), np.array([s.x, s.y, s.z])))
+    return out
+
+
+def to_detection2d_array(objects: list[Object3D], header: Any, factory: MessageFactory | None = None) -> Any:
+    """Detection2DArray of the left-image boxes (pixels; centre + size, theta 0)."""
+    f = factory or RclpyFactory()
+    dets = []
+    for obj in objects:
+        x1, y1, x2, y2 = obj.box_left
+        centre = f.new("vision_msgs/msg/Pose2D",
+                       position=f.new("vision_msgs/msg/Point2D", x=float((x1 + x2) / 2), y=float((y1 + y2) / 2)),
+                       theta=0.0)
+        bbox = f.new("vision_msgs/msg/BoundingBox2D", center=centre, size_x=float(x2 - x1), size_y=float(y2 - y1))
+        dets.append(f.new("vision_msgs/msg/Detection2D", header=header, results=[_hypothesis(f, obj, None)],
+                          bbox=bbox))
+    return f.new("vision_msgs/msg/Detection2DArray", header=header, detections=dets)
+
+
+def label_info(class_names: list[str], threshold: float, header: Any,
+               factory: MessageFactory | None = None) -> Any:
+    """LabelInfo: class_map id i -> class_names[i]; threshold = the score threshold."""
+    f = factory or RclpyFactory()
+    cmap = [f.new("vision_msgs/msg/VisionClass", class_id=i, class_name=n) for i, n in enumerate(class_names)]
+    return f.new("vision_msgs/msg/LabelInfo", header=header, class_map=cmap, threshold=float(threshold))
+
+
+def _duration(f: MessageFactory, seconds: float) -> Any:
+    sec = int(math.floor(seconds))
+    return f.new("builtin_interfaces/msg/Duration", sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
+
+
+def to_marker_array(objects: list[Object3D], header: Any, lifetime_s: float = 0.0,
+                    factory: MessageFactory | None = None, line_width: float = 0.05) -> Any:
+    """MarkerArray: DELETEALL first, then per object a LINE_LIST box with a heading tick (ns ``boxes``)
+    and a TEXT label ``"<class> <score>"`` (ns ``labels``); marker id = object index."""
+    f = factory or RclpyFactory()
+    ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    life = _duration(f, lifetime_s)
+    markers = [f.new("visualization_msgs/msg/Marker", header=header, action=DELETEALL, pose=ident)]
+    for i, obj in enumerate(objects):
+        r, g, b = _COLOURS.get(obj.cls, (0.9, 0.9, 0.2))
+        colour = f.new("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=1.0)
+        corners = box_corners(obj)
+        pts = [corners[k] for e in _EDGES for k in e]
+        # Heading: from the bottom centre to the middle of the front (+x) bottom edge.
+        front = (corners[0] + corners[1]) / 2.0
+        pts += [obj.location, front]
+        points = [f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
+        markers.append(f.new("visualization_msgs/msg/Marker", header=header, ns="boxes", id=i, type=LINE_LIST,
+                             action=ADD, pose=ident, points=points, color=colour, lifetime=life,
+                             scale=f.new("geometry_msgs/msg/Vector3", x=line_width, y=0.0, z=0.0)))
+        top = corners[4:].mean(axis=0) - np.array([0.0, 0.3, 0.0])
+        markers.append(f.new("visualization_msgs/msg/Marker", header=header, ns="labels", id=i,
+                             type=TEXT_VIEW_FACING, action=ADD, pose=_pose(f, top, np.array([0, 0, 0, 1.0])),
+                             text=f"{obj.cls} {obj.score:.2f}", color=colour, lifetime=life,
+                             scale=f.new("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)))
+    return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
