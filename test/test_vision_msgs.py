@@ -20,8 +20,18 @@ def test_detection3darray_hash_equals_upstream():
 
 def test_required_messages_import():
     from vision_msgs.msg import (  # noqa: F401
-        BoundingBox2D, BoundingBox3D, Detection2D, Detection2DArray, Detection3D, Detection3DArray,
-        LabelInfo, ObjectHypothesis, ObjectHypothesisWithPose, Point2D, Pose2D, VisionClass,
+        BoundingBox2D,
+        BoundingBox3D,
+        Detection2D,
+        Detection2DArray,
+        Detection3D,
+        Detection3DArray,
+        LabelInfo,
+        ObjectHypothesis,
+        ObjectHypothesisWithPose,
+        Point2D,
+        Pose2D,
+        VisionClass,
     )
 
     d = Detection3D()
