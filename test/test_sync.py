@@ -1,0 +1,104 @@
+"""The stereo synchroniser on its own: exact, approximate, jitter, drops, out-of-order arrival."""
+
+import random
+
+import pytest
+
+from sc_ros.sync import STEREO_SLOTS, StereoSynchronizer
+
+MS = 1_000_000
+
+
+def _feed(sync, events):
+    out = []
+    for slot, stamp in events:
+        out += sync.add(slot, stamp, (slot, stamp))
+    return out
+
+
+def _frames(stamps_by_slot):
+    return [(slot, t) for i in range(len(stamps_by_slot[STEREO_SLOTS[0]]))
+            for slot in STEREO_SLOTS for t in [stamps_by_slot[slot][i]]]
+
+
+def test_exact_pairs_equal_stamps_and_rejects_jitter():
+    base = [i * 100 * MS for i in range(10)]
+    exact = {s: base for s in STEREO_SLOTS}
+    sets = _feed(StereoSynchronizer(), _frames(exact))
+    assert [s.stamp for s in sets] == base
+    assert all(len(set(s.stamps.values())) == 1 for s in sets)
+    jittered = dict(exact, right_image=[t + 3 * MS for t in base], right_info=[t + 3 * MS for t in base])
+    sync = StereoSynchronizer()
+    assert _feed(sync, _frames(jittered)) == []
+    assert sync.stats.dropped_total > 0  # bounded queues drop what can never pair
+
+
+def test_approximate_pairs_jittered_stamps_within_tolerance():
+    rng = random.Random(0)
+    base = [i * 100 * MS for i in range(20)]
+    jit = {s: [t + (0 if s.startswith("left") else rng.randint(-4, 4) * MS) for t in base] for s in STEREO_SLOTS}
+    jit["right_info"] = jit["right_image"]
+    sync = StereoSynchronizer(approximate=True, tolerance_s=0.005)
+    sets = _feed(sync, _frames(jit))
+    # The last set waits for a later message that never comes: all but it are emitted.
+    assert [s.stamp for s in sets] == base[:-1] or [s.stamp for s in sets] == base
+    for s in sets:
+        i = base.index(s.stamp)
+        assert s.stamps["right_image"] == jit["right_image"][i]
+    tight = StereoSynchronizer(approximate=True, tolerance_s=0.001)
+    got = _feed(tight, _frames(jit))
+    assert all(max(s.stamps.values()) - min(s.stamps.values()) <= MS for s in got)
+    assert len(got) < len(sets)
+
+
+def test_drops_are_counted_and_newer_sets_still_form():
+    base = [i * 100 * MS for i in range(6)]
+    events = [(s, t) for t in base for s in STEREO_SLOTS if not (s == "right_image" and t == base[2])]
+    sync = StereoSynchronizer()
+    sets = _feed(sync, events)
+    assert [s.stamp for s in sets] == [b for b in base if b != base[2]]
+    assert sync.stats.dropped["left_image"] == 1 and sync.stats.dropped["right_image"] == 0
+
+
+@pytest.mark.parametrize("approximate", [False, True])
+def test_out_of_order_arrival(approximate):
+    base = [i * 100 * MS for i in range(8)]
+    events = [(s, t) for t in base for s in STEREO_SLOTS]
+    rng = random.Random(3)
+    # Shuffle within windows of 4 messages: arrival order differs from stamp order.
+    shuffled = []
+    for i in range(0, len(events), 4):
+        chunk = events[i:i + 4]
+        rng.shuffle(chunk)
+        shuffled += chunk
+    # Swap two whole frames' right images to arrive late.
+    sync = StereoSynchronizer(queue_size=5, approximate=approximate, tolerance_s=0.001)
+    sets = _feed(sync, shuffled)
+    got = [s.stamp for s in sets]
+    assert got == sorted(got)
+    assert len(got) >= len(base) - 1
+    for s in sets:
+        assert len(set(s.stamps.values())) == 1
+
+
+def test_late_message_after_emitted_set_is_dropped():
+    sync = StereoSynchronizer()
+    _feed(sync, [(s, 10 * MS) for s in STEREO_SLOTS])
+    assert sync.add("left_image", 5 * MS, None) == []
+    assert sync.stats.late == 1
+
+
+def test_queue_size_bounds_memory():
+    sync = StereoSynchronizer(queue_size=3)
+    for i in range(50):
+        sync.add("left_image", i * MS, None)
+    assert sync.pending()["left_image"] == 3 and sync.stats.dropped["left_image"] == 47
+
+
+def test_bad_parameters():
+    with pytest.raises(ValueError, match="queue_size"):
+        StereoSynchronizer(queue_size=0)
+    with pytest.raises(ValueError, match="tolerance"):
+        StereoSynchronizer(approximate=True, tolerance_s=-1)
+    with pytest.raises(KeyError, match="unknown slot"):
+        StereoSynchronizer().add("depth", 0, None)
