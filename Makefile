@@ -33,7 +33,7 @@ test: setup
 	$(PY) -m pytest -q test
 
 lint: setup
-	$(VENV)/bin/ruff check sc_ros msg_adapters test bench
+	$(VENV)/bin/ruff check .
 
 demo: setup
 	$(PY) -m sc_ros.demo

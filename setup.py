@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "stereo_centernet_node = sc_ros.node:main",
+            "stereo_centernet_lifecycle_node = sc_ros.node:lifecycle_main",
             "sc-ros = sc_ros.cli:main",
         ],
     },

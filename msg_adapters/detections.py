@@ -17,6 +17,7 @@ import numpy as np
 
 from msg_adapters.errors import AdapterError
 from msg_adapters.factory import MessageFactory, RclpyFactory
+from sc_ros.geometry import box3d
 from sc_ros.geometry.object3d import Object3D
 
 # Marker type / action constants of visualization_msgs/Marker.
@@ -24,7 +25,7 @@ LINE_LIST, TEXT_VIEW_FACING = 5, 9
 ADD, DELETEALL = 0, 3
 
 _COLOURS = {"Car": (0.1, 0.9, 0.2), "Pedestrian": (1.0, 0.3, 0.1), "Cyclist": (0.2, 0.5, 1.0)}
-# Box edges over the corners of _local_corners (bottom face 0-3, top face 4-7).
+# Box edges over the corners of geometry.box3d.corners (bottom face 0-3, top face k+4 above k).
 _EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
 
 
@@ -62,22 +63,9 @@ def object_from_box_pose(cls: str, score: float, centre: np.ndarray, quat: np.nd
     return Object3D(cls=cls, score=score, dims=np.array([h, w, l]), location=loc, rotation_y=ry, alpha=alpha)
 
 
-def _local_corners(size: np.ndarray) -> np.ndarray:
-    """8 corners in the box frame (x heading, y down, z); bottom face (y = +h/2) first."""
-    l, h, w = size / 2.0
-    xs = np.array([l, l, -l, -l])
-    zs = np.array([w, -w, -w, w])
-    bottom = np.stack([xs, np.full(4, h), zs], axis=1)
-    top = bottom * np.array([1.0, -1.0, 1.0])
-    return np.concatenate([bottom, top])
-
-
 def box_corners(obj: Object3D) -> np.ndarray:
-    """8 x 3 corners of the object's box in the camera frame, from the message-space pose."""
-    centre, _, size = box_pose(obj)
-    c, s = math.cos(obj.rotation_y), math.sin(obj.rotation_y)
-    rot = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    return _local_corners(size) @ rot.T + centre
+    """8 x 3 corners of the object's box in the camera frame (geometry.box3d ordering: bottom 0-3)."""
+    return box3d.corners(obj.dims[None], obj.location[None], np.array([obj.rotation_y]))[0]
 
 
 def _pose(f: MessageFactory, centre: np.ndarray, quat: np.ndarray) -> Any:

@@ -1,0 +1,47 @@
+# Parameters of stereo_centernet_node (ROS 2 params-file format).
+# Usage: stereo_centernet_node --ros-args --params-file config/stereo_centernet.yaml
+# Read-only parameters need a restart; the others apply live (ros2 param set).
+stereo_centernet:
+  ros__parameters:
+    # Checkpoint file (.pt). Empty: the model shipped in models/. (read-only)
+    model_path: ''
+    # Inference device: cpu, cuda or cuda:N. (read-only)
+    device: cpu
+    # Network input width in pixels (multiple of 32); 0 = the checkpoint's. (read-only)
+    input_width: 0
+    # Network input height in pixels (multiple of 32); 0 = the checkpoint's. (read-only)
+    input_height: 0
+    # Minimum centre-heatmap score of a published detection.
+    score_threshold: 0.25
+    # Minimum vertex-heatmap score for a keypoint to be used.
+    keypoint_threshold: 0.1
+    # Maximum detections per frame (top-K of the heatmap).
+    max_detections: 50
+    # Dense photometric alignment: none, all, or screened (visible only).
+    dense_alignment: screened
+    # Alignment depth search half-range in metres.
+    align_search_range: 1.5
+    # Alignment coarse depth step in metres.
+    align_search_step: 0.1
+    # Classes to publish (a subset of the model's classes).
+    class_names: [Car, Pedestrian, Cyclist]
+    # Lifetime of published markers in seconds (0 = forever).
+    marker_lifetime: 0.5
+    # Render ~/debug_image while someone subscribes.
+    publish_debug_image: true
+    # Synchroniser queue length per input topic. (read-only)
+    queue_size: 5
+    # Approximate-time stereo synchronisation instead of exact. (read-only)
+    approximate_sync: false
+    # Largest stamp spread in an approximate set (0 = no limit). (read-only)
+    approximate_sync_tolerance_seconds: 0.0
+    # Subscribe with the system default QoS instead of sensor-data QoS. (read-only)
+    use_system_default_qos: false
+    # Seconds without CameraInfo (while images arrive) before it is reported.
+    camera_info_timeout: 2.0
+    # Seconds between /diagnostics messages. (read-only)
+    diagnostics_period: 1.0
+    # WARN when p95 processing time exceeds this (ms).
+    diag_warn_processing_ms: 500.0
+    # ERROR when p95 processing time exceeds this (ms).
+    diag_error_processing_ms: 5000.0

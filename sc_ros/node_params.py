@@ -1,0 +1,77 @@
+"""The node's parameters: one table with defaults, ranges, read-only flags and descriptions.
+
+No ROS import here, so the table can be checked against config/stereo_centernet.yaml and
+rendered into the README by plain tests/tools. ``node.py`` turns it into descriptors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+ALIGN_MODES = ("none", "all", "screened")
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    range: tuple[float, float] | None = None  # inclusive, for int and float
+    choices: tuple[str, ...] | None = None
+
+
+PARAMS: tuple[Param, ...] = (
+    Param("model_path", "", "Checkpoint file (.pt). Empty: the model shipped in models/.", read_only=True),
+    Param("device", "cpu", "Inference device: cpu, cuda or cuda:N.", read_only=True),
+    Param("input_width", 0, "Network input width in pixels (multiple of 32); 0 = the checkpoint's.",
+          read_only=True, range=(0, 4096)),
+    Param("input_height", 0, "Network input height in pixels (multiple of 32); 0 = the checkpoint's.",
+          read_only=True, range=(0, 4096)),
+    Param("score_threshold", 0.25, "Minimum centre-heatmap score of a published detection.", range=(0.0, 1.0)),
+    Param("keypoint_threshold", 0.1, "Minimum vertex-heatmap score for a keypoint to be used.", range=(0.0, 1.0)),
+    Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
+    Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
+          choices=ALIGN_MODES),
+    Param("align_search_range", 1.5, "Alignment depth search half-range in metres.", range=(0.05, 10.0)),
+    Param("align_search_step", 0.1, "Alignment coarse depth step in metres.", range=(0.005, 1.0)),
+    Param("class_names", ["Car", "Pedestrian", "Cyclist"],
+          "Classes to publish (a subset of the model's classes)."),
+    Param("marker_lifetime", 0.5, "Lifetime of published markers in seconds (0 = forever).", range=(0.0, 60.0)),
+    Param("publish_debug_image", True, "Render ~/debug_image while someone subscribes."),
+    Param("queue_size", 5, "Synchroniser queue length per input topic.", read_only=True, range=(1, 100)),
+    Param("approximate_sync", False, "Approximate-time stereo synchronisation instead of exact.", read_only=True),
+    Param("approximate_sync_tolerance_seconds", 0.0,
+          "Largest stamp spread in an approximate set (0 = no limit).", read_only=True, range=(0.0, 10.0)),
+    Param("use_system_default_qos", False, "Subscribe with the system default QoS instead of sensor-data QoS.",
+          read_only=True),
+    Param("camera_info_timeout", 2.0, "Seconds without CameraInfo (while images arrive) before it is reported.",
+          range=(0.1, 600.0)),
+    Param("diagnostics_period", 1.0, "Seconds between /diagnostics messages.", read_only=True, range=(0.1, 60.0)),
+    Param("diag_warn_processing_ms", 500.0, "WARN when p95 processing time exceeds this (ms).",
+          range=(1.0, 1e6)),
+    Param("diag_error_processing_ms", 5000.0, "ERROR when p95 processing time exceeds this (ms).",
+          range=(1.0, 1e6)),
+)
+
+BY_NAME = {p.name: p for p in PARAMS}
+
+
+def validate(name: str, value: Any) -> str | None:
+    """None if ``value`` is acceptable for parameter ``name``, else the reason."""
+    p = BY_NAME.get(name)
+    if p is None:
+        return None  # not ours (e.g. use_sim_time)
+    if p.choices is not None and value not in p.choices:
+        return f"{name} must be one of {', '.join(p.choices)}, got {value!r}"
+    if p.range is not None and not (p.range[0] <= value <= p.range[1]):
+        return f"{name} must be in [{p.range[0]}, {p.range[1]}], got {value}"
+    if name == "class_names" and (not value or any(not isinstance(v, str) or not v for v in value)):
+        return "class_names must be a non-empty list of class names"
+    if name in ("input_width", "input_height") and value % 32:
+        return f"{name} must be a multiple of 32 (or 0), got {value}"
+    if name == "device" and not (value == "cpu" or value == "cuda" or
+                                 (value.startswith("cuda:") and value[5:].isdigit())):
+        return f"device must be cpu, cuda or cuda:N, got {value!r}"
+    return None

@@ -1,0 +1,63 @@
+"""Packaging: a correct ament_python package, parameters file in sync, ruff clean."""
+
+import py_compile
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import yaml
+
+from sc_ros.node_params import PARAMS, validate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_package_xml_is_format3_ament_python_with_runtime_deps():
+    root = ET.parse(ROOT / "package.xml").getroot()
+    assert root.tag == "package" and root.get("format") == "3"
+    assert root.findtext("name") == "sc_ros"
+    deps = {e.text for e in root.findall("exec_depend")}
+    for d in ("rclpy", "sensor_msgs", "vision_msgs", "visualization_msgs", "geometry_msgs", "std_msgs",
+              "diagnostic_msgs"):
+        assert d in deps
+    assert root.find("export/build_type").text == "ament_python"
+    assert (ROOT / "resource" / "sc_ros").is_file()
+
+
+def test_setup_installs_ament_resources_and_entry_points():
+    text = (ROOT / "setup.py").read_text()
+    for needle in ("share/ament_index/resource_index/packages", "resource/", "package.xml", "launch/*.launch.py",
+                   "config", "stereo_centernet_node = sc_ros.node:main", "sc-ros = sc_ros.cli:main"):
+        assert needle in text
+    cfg = (ROOT / "setup.cfg").read_text()
+    assert "$base/lib/sc_ros" in cfg  # where ros2 run looks for executables
+    # The editable venv install put the executables on PATH.
+    bindir = Path(sys.executable).parent
+    assert (bindir / "stereo_centernet_node").exists() and (bindir / "sc-ros").exists()
+
+
+def test_params_file_matches_declared_parameters():
+    doc = yaml.safe_load((ROOT / "config" / "stereo_centernet.yaml").read_text())
+    values = doc["stereo_centernet"]["ros__parameters"]
+    assert set(values) == {p.name for p in PARAMS}
+    for p in PARAMS:
+        assert values[p.name] == p.default, p.name
+        assert validate(p.name, p.default) is None
+
+
+def test_validation_rejects_with_a_reason():
+    assert "must be in" in validate("score_threshold", 1.5)
+    assert "one of" in validate("dense_alignment", "sometimes")
+    assert "multiple of 32" in validate("input_width", 100)
+    assert "device" in validate("device", "tpu")
+
+
+def test_launch_file_compiles():
+    py_compile.compile(str(ROOT / "launch" / "stereo_centernet.launch.py"), doraise=True)
+
+
+def test_ruff_clean():
+    ruff = Path(sys.executable).parent / "ruff"
+    res = subprocess.run([str(ruff), "check", "."], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout[-3000:]
