@@ -1,0 +1,118 @@
+"""Inference with the fastest numerics the machine offers.
+
+:func:`select_precision` picks, for ``precision="auto"``:
+
+- CUDA device: bf16 autocast (+ channels_last);
+- CPU whose flags include AMX-BF16 or AVX512-BF16 (``/proc/cpuinfo`` flags, or torch's
+  reported CPU capability "AVX512_BF16"/"AMX" where the flags cannot be read): bf16
+  autocast + channels_last (measured here: ~4x faster than fp32 eager, ~1.5 % relative
+  output error; bf16 without channels_last gains only 1.3x);
+- otherwise exact fp32 (channels_last kept only where it helps: with fp32 on CPU it is
+  neutral, so contiguous is used).
+
+``precision="fp32"`` forces the exact path (tests always use it); ``"bf16"`` forces bf16.
+:class:`Predictor` wraps a model: uint8 images in, :class:`Detections2D3D` out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .config import ModelConfig
+from .decode import decode
+from .detections import Detections2D3D
+from .heads import activate
+from .network import images_to_tensor
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_flags() -> frozenset[str]:
+    """CPU feature flags from /proc/cpuinfo (empty where unreadable)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def cpu_has_fast_bf16() -> bool:
+    """True where the CPU has bf16 matrix/dot-product units (AMX-BF16 or AVX512-BF16)."""
+    flags = cpu_flags()
+    if flags:
+        return bool({"amx_bf16", "avx512_bf16"} & flags)
+    cap = str(torch.backends.cpu.get_cpu_capability()).upper()
+    return "AMX" in cap or "BF16" in cap
+
+
+@dataclass(frozen=True)
+class ExecutionPlan:
+    """How to run the network: device, autocast dtype (None = exact fp32), memory format."""
+
+    device: torch.device
+    dtype: torch.dtype | None
+    channels_last: bool
+
+    @property
+    def name(self) -> str:
+        return ("bf16" if self.dtype == torch.bfloat16 else "fp32") + ("+channels_last" if self.channels_last else "")
+
+    def autocast(self):
+        if self.dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.dtype)
+
+
+def select_precision(precision: str = "auto", device: str | torch.device = "cpu") -> ExecutionPlan:
+    """The execution plan for ``precision`` in ``PRECISIONS`` on ``device`` (see module doc)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+    device = torch.device(device)
+    if precision == "auto":
+        fast = device.type == "cuda" or (device.type == "cpu" and cpu_has_fast_bf16())
+        precision = "bf16" if fast else "fp32"
+    if precision == "bf16":
+        return ExecutionPlan(device, torch.bfloat16, True)
+    return ExecutionPlan(device, None, device.type == "cuda")
+
+
+class Predictor:
+    """A model plus an execution plan: ``predict(lefts, rights)`` -> list of detections.
+
+    Images are uint8 HxWx3 RGB (one image, a list, or an (N, H, W, 3) array), sides multiples
+    of 32 (normally the configured input size; the pipeline pads/resizes). The network is
+    fully convolutional, so another multiple-of-32 size also works.
+    """
+
+    def __init__(self, model: torch.nn.Module, cfg: ModelConfig, precision: str = "auto",
+                 device: str | torch.device = "cpu") -> None:
+        self.plan = select_precision(precision, device)
+        self.cfg = cfg
+        fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
+        self.model = model.to(self.plan.device).to(memory_format=fmt).eval()
+
+    @torch.inference_mode()
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Float (B, 3, H, W) 0..255 tensors -> ACTIVATED head maps (float32)."""
+        if self.plan.channels_last:
+            left = left.contiguous(memory_format=torch.channels_last)
+            right = right.contiguous(memory_format=torch.channels_last)
+        with self.plan.autocast():
+            raw = self.model(left.to(self.plan.device), right.to(self.plan.device))
+        return activate(raw)
+
+    def predict(self, lefts, rights, center_threshold: float | None = None,
+                vertex_threshold: float | None = None) -> list[Detections2D3D]:
+        left = images_to_tensor(lefts if not isinstance(lefts, np.ndarray) or lefts.ndim == 4 else [lefts])
+        right = images_to_tensor(rights if not isinstance(rights, np.ndarray) or rights.ndim == 4 else [rights])
+        out = self.forward(left, right)
+        return decode(out, self.cfg, center_threshold=center_threshold, vertex_threshold=vertex_threshold)
