@@ -1,0 +1,358 @@
+"""3D box from 2D measurements: batched Gauss-Newton on the paper's 7 reprojection constraints.
+
+Unknowns per object: the bottom-centre location (x, y, z) in metres (reference frame, KITTI)
+and the yaw ``theta = rotation_y`` in radians; the dimensions (h, w, l) are fixed. The
+constraints (pixels) are
+
+    rows 0-3  u_l, v_t, u_r, v_b   the left 2D box (x1, y1, x2, y2)
+    rows 4-5  u'_l, u'_r           the right 2D box's columns (x1, x2)
+    row  6    u_p                  the column of the perspective keypoint (left image)
+    rows 7-14 u_0..u_3, v_0..v_3   optional: all four bottom vertices (left image)
+
+Each is the image coordinate of one box corner, projected with the **full** 3x4 matrices of
+the camera (KITTI's P2/P3 carry translations; no baseline-only model). Which corner defines
+which box edge depends on theta: at every evaluation all 8 corners are projected and the
+extreme ones are taken (as Stereo R-CNN does), so the Jacobian row is that corner's.
+The paper's closed-form equations are the special case of a pinhole camera at the origin
+with corners chosen for one viewpoint quadrant.
+
+Keypoint strategies (ablation): ``u_p=None`` and no ``vertices`` = box constraints only (6);
+``u_p`` = the paper's single perspective keypoint (7); ``vertices`` (+ ``vertex_mask``) =
+four bottom vertices (u and v each).
+
+Truncation: a box edge within ``border_margin`` pixels of the image border is the border,
+not the object, so its constraint is dropped. Non-finite measurements are dropped too.
+
+Iteration: Gauss-Newton with an analytic Jacobian; a step that does not reduce the cost is
+rejected and retried with Levenberg-Marquardt damping ``(J^T J + lambda diag(J^T J)) d = -J^T r``
+(lambda x10 on failure, /10 on success). Initialisation: ``z0`` from the disparity of the box
+edges (``f*b/d`` through the exact P matrices, ``StereoCamera.depth_from_disparity``), (x0, y0)
+by back-projecting the left box centre at ``z0``, ``theta0 = alpha + arctan2(x0, z0)``.
+
+Failure (``valid = False`` and ``converged = False``; location/angles stay finite, never
+NaN): fewer usable constraints than unknowns, no positive disparity and no box height to
+start from, non-finite or non-positive dims or alpha, or a singular normal matrix at the
+estimate. ``converged`` is False as well when ``max_iterations`` ran out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sc_ros.geometry.box3d import alpha_to_ry, corner_offsets, ry_to_alpha, wrap_angle
+from sc_ros.geometry.camera import StereoCamera
+from sc_ros.geometry.keypoints import perspective_keypoint_index
+
+N_ROWS = 15
+ROW_NAMES = ("u_l", "v_t", "u_r", "v_b", "u'_l", "u'_r", "u_p",
+             "u_0", "u_1", "u_2", "u_3", "v_0", "v_1", "v_2", "v_3")
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Per object (N): ``location`` (N, 3) bottom centre in metres (reference frame, KITTI),
+    ``rotation_y`` and ``alpha`` (N,) radians in [-pi, pi);
+    ``valid`` (N,) bool: the problem was solvable (enough usable constraints, positive
+    disparity, finite inputs, non-singular at the estimate) -- use this to keep or drop;
+    ``converged`` (N,) bool: valid and the iteration met its tolerance (a valid estimate that
+    ran out of iterations, typically creeping along a crease of the cost, is still good to
+    a fraction of the noise); ``residual`` (N,) RMS reprojection error in pixels over the
+    constraints used (inf when not valid); ``iterations`` (N,); ``n_constraints`` (N,);
+    ``used`` (N, 15) the constraints used."""
+
+    location: np.ndarray
+    rotation_y: np.ndarray
+    alpha: np.ndarray
+    valid: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    n_constraints: np.ndarray
+    used: np.ndarray
+
+
+def _as(a, n: int, k: int | None = None) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    return a.reshape(n) if k is None else a.reshape(n, k)
+
+
+def build_measurements(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarray,
+                       u_p: np.ndarray | None = None, vertices: np.ndarray | None = None,
+                       vertex_mask: np.ndarray | None = None,
+                       border_margin: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The measurement matrix (N, 15) and its usable-constraint mask (N, 15) (rows: module doc)."""
+    bl = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
+    n = bl.shape[0]
+    br = _as(box_right, n, 4)
+    m = np.zeros((n, N_ROWS))
+    m[:, 0:4] = bl
+    m[:, 4] = br[:, 0]
+    m[:, 5] = br[:, 2]
+    mask = np.zeros((n, N_ROWS), dtype=bool)
+    w1, h1 = camera.width - 1.0 - border_margin, camera.height - 1.0 - border_margin
+    mask[:, 0] = bl[:, 0] > border_margin
+    mask[:, 1] = bl[:, 1] > border_margin
+    mask[:, 2] = bl[:, 2] < w1
+    mask[:, 3] = bl[:, 3] < h1
+    mask[:, 4] = br[:, 0] > border_margin
+    mask[:, 5] = br[:, 2] < w1
+    if u_p is not None:
+        m[:, 6] = _as(u_p, n)
+        mask[:, 6] = True
+    if vertices is not None:
+        vv = np.asarray(vertices, dtype=np.float64).reshape(n, 4, 2)
+        m[:, 7:11] = vv[..., 0]
+        m[:, 11:15] = vv[..., 1]
+        vm = np.ones((n, 4), dtype=bool) if vertex_mask is None else np.asarray(vertex_mask, bool).reshape(n, 4)
+        mask[:, 7:11] = vm
+        mask[:, 11:15] = vm
+    finite = np.isfinite(m)
+    mask &= finite
+    m = np.where(finite, m, 0.0)
+    return m, mask
+
+
+def _initial_guess(camera: StereoCamera, m: np.ndarray, mask: np.ndarray, dims: np.ndarray,
+                   alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(p0 (N, 4) = x, y, z, theta; ok (N,)) from box disparity and the left box centre."""
+    pair_l = mask[:, 0] & mask[:, 4]
+    pair_r = mask[:, 2] & mask[:, 5]
+    npair = pair_l.astype(float) + pair_r.astype(float)
+    d = (np.where(pair_l, m[:, 0] - m[:, 4], 0.0) + np.where(pair_r, m[:, 2] - m[:, 5], 0.0)) / np.maximum(npair, 1)
+    # Box centre in the left image (fall back to the right box shifted by the disparity, then u_p).
+    has_u = mask[:, 0] | mask[:, 2]
+    u_left = np.where(mask[:, 0] & mask[:, 2], 0.5 * (m[:, 0] + m[:, 2]), np.where(mask[:, 0], m[:, 0], m[:, 2]))
+    u_right = np.where(mask[:, 4] & mask[:, 5], 0.5 * (m[:, 4] + m[:, 5]),
+                       np.where(mask[:, 4], m[:, 4], m[:, 5])) + d
+    u_c = np.where(has_u, u_left, np.where(mask[:, 4] | mask[:, 5], u_right, m[:, 6]))
+    v_c = np.where(mask[:, 1] & mask[:, 3], 0.5 * (m[:, 1] + m[:, 3]),
+                   np.where(mask[:, 3], m[:, 3], np.where(mask[:, 1], m[:, 1], camera.cy)))
+    z_disp = camera.depth_from_disparity(np.where(npair > 0, d, 0.0), u_c, v_c)
+    height_px = m[:, 3] - m[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_size = np.where(mask[:, 1] & mask[:, 3] & (height_px > 0), camera.fy * dims[:, 0] / height_px, np.inf)
+    z0 = np.where(npair > 0, z_disp, z_size)
+    ok = np.isfinite(z0) & (z0 > _MIN_DEPTH) & (npair > 0) | (np.isfinite(z_size) & (npair == 0))
+    z0 = np.where(ok, z0, 10.0)
+    X = camera.backproject_left(u_c, v_c, z0)
+    ok &= np.all(np.isfinite(X), axis=1)
+    X = np.where(np.isfinite(X), X, 0.0)
+    p0 = np.stack([X[:, 0], X[:, 1] + 0.5 * dims[:, 0], z0, alpha_to_ry(alpha, X[:, 0], z0)], axis=1)
+    return p0, ok
+
+
+# Model rows: the 15 constraint rows, then the runner-up corner of each box edge (rows 0..5).
+# Numerator / denominator component of the stacked homogeneous projection (left u, v, w,
+# right u, v, w) for each of the 21 rows.
+_COORD = np.array([0, 1, 0, 1, 2, 2, 0, 0, 0, 0, 0, 1, 1, 1, 1, 0, 1, 0, 1, 2, 2])  # 0 u, 1 v, 2 u'
+_NUM = np.array([0, 1, 3])[_COORD]
+_DEN = np.array([2, 2, 5])[_COORD]
+_U_ROW = np.array([True, False, True, False, True, True])
+_MIN_DEPTH = 0.1  # metres; a step putting a corner closer than this to a camera is rejected
+
+
+class _Model:
+    """Predictions and Jacobians of the 15 constraint rows (plus the box edges' runner-up
+    corners) for a batch of boxes with fixed dims."""
+
+    def __init__(self, camera: StereoCamera, dims: np.ndarray, keypoint_index: np.ndarray):
+        off = corner_offsets(dims)                          # (N, 8, 3)
+        self.ox, self.oy, self.oz = off[..., 0], off[..., 1], off[..., 2]
+        PP = np.vstack([camera.P_left, camera.P_right])     # (6, 4)
+        self.PT = PP[:, :3].T.copy()
+        self.pt = PP[:, 3].copy()
+        self.num = PP[_NUM, :3]                             # (21, 3)
+        self.den = PP[_DEN, :3]
+        n = len(dims)
+        self.fixed = np.concatenate([np.asarray(keypoint_index, np.int64).reshape(n, 1),
+                                     np.tile(np.arange(4), (n, 2))], axis=1)   # rows 6..14
+
+    def evaluate(self, p: np.ndarray):
+        """(pred (N, 21), J (N, 21, 4), min corner depth (N,), corner group of rows 0..5 (N, 6))."""
+        c, s = np.cos(p[:, 3:4]), np.sin(p[:, 3:4])
+        rx = self.ox * c + self.oz * s                     # rotated corner offsets (N, 8)
+        rz = self.oz * c - self.ox * s
+        X = np.stack((rx + p[:, 0:1], self.oy + p[:, 1:2], rz + p[:, 2:3]), axis=-1)  # (N, 8, 3)
+        H = X @ self.PT + self.pt                           # (N, 8, 6): left u v w, right u v w
+        wl, wr = H[..., 2], H[..., 5]
+        vals = np.stack((H[..., 0] / wl, H[..., 1] / wl, H[..., 3] / wr), axis=-1)   # (N, 8, 3)
+        # Which corner gives each box edge: chosen by projecting at this estimate (Stereo R-CNN).
+        # The runner-up is the next corner, skipping the extreme's vertical twin for columns
+        # (corners k and k+4 share a column).
+        order = np.argsort(vals, axis=1)
+        lo, hi = order[:, 0], order[:, 7]
+        alt_lo = np.where(order[:, 1] % 4 == lo % 4, order[:, 2], order[:, 1])
+        alt_hi = np.where(order[:, 6] % 4 == hi % 4, order[:, 5], order[:, 6])
+        alt_lo[:, 1], alt_hi[:, 1] = order[:, 1, 1], order[:, 6, 1]
+        corner = np.concatenate([lo[:, 0:1], lo[:, 1:2], hi[:, 0:1], hi[:, 1:2], lo[:, 2:3], hi[:, 2:3],
+                                 self.fixed, alt_lo[:, 0:1], alt_lo[:, 1:2], alt_hi[:, 0:1], alt_hi[:, 1:2],
+                                 alt_lo[:, 2:3], alt_hi[:, 2:3]], axis=1)                 # (N, 21)
+        Hf = H.reshape(len(p), 48)
+        c6 = corner * 6
+        num = np.take_along_axis(Hf, c6 + _NUM, axis=1)
+        den = np.take_along_axis(Hf, c6 + _DEN, axis=1)
+        pred = num / den
+        # d(num/den)/dX = (P_num - pred P_den) / den ; dX/dtheta = (rz, 0, -rx).
+        JX = (self.num - pred[..., None] * self.den) / den[..., None]      # (N, 21, 3)
+        Jt = JX[..., 0] * np.take_along_axis(rz, corner, axis=1) - JX[..., 2] * np.take_along_axis(rx, corner, axis=1)
+        J = np.concatenate([JX, Jt[..., None]], axis=-1)    # (N, 21, 4)
+        group = np.where(_U_ROW, corner[:, :6] % 4, corner[:, :6])
+        depth = np.minimum(wl.min(axis=1), wr.min(axis=1))
+        return pred, J, depth, group
+
+
+def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarray,
+                u_p: np.ndarray | None, dims: np.ndarray, alpha: np.ndarray,
+                keypoint_index: np.ndarray | None = None, *, vertices: np.ndarray | None = None,
+                vertex_mask: np.ndarray | None = None, fixed_z: np.ndarray | None = None,
+                init_location: np.ndarray | None = None, init_rotation_y: np.ndarray | None = None,
+                border_margin: float = 1.0, max_iterations: int = 12, step_tol: float = 1e-9,
+                ftol: float = 1e-6, tie_px: float = 0.5) -> SolveResult:
+    """Solve the 3D boxes of all N objects of a frame at once.
+
+    Inputs (pixels, metres, radians): ``box_left``/``box_right`` (N, 4) = (x1, y1, x2, y2);
+    ``u_p`` (N,) the perspective keypoint's column in the left image or None; ``dims`` (N, 3)
+    = (h, w, l); ``alpha`` (N,) observation angle (initialises theta); ``keypoint_index`` (N,)
+    which bottom vertex ``u_p`` belongs to (default ``perspective_keypoint_index(alpha)``);
+    ``vertices`` (N, 4, 2) optional bottom vertices 0..3 with ``vertex_mask`` (N, 4);
+    ``fixed_z`` (N,) solve only x, y, theta with z held (used after dense alignment);
+    ``init_location`` (N, 3) / ``init_rotation_y`` (N,) override the initial guess.
+    """
+    bl = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
+    n = bl.shape[0]
+    dims = _as(dims, n, 3)
+    alpha = _as(alpha, n)
+    m, mask = build_measurements(camera, bl, box_right, u_p, vertices, vertex_mask, border_margin)
+    kp = perspective_keypoint_index(np.where(np.isfinite(alpha), alpha, 0.0)) if keypoint_index is None \
+        else np.asarray(keypoint_index, dtype=np.int64).reshape(n)
+    ok = np.all(np.isfinite(dims) & (dims > 0), axis=1) & np.isfinite(alpha) & (kp >= 0) & (kp <= 3)
+    dims = np.where(ok[:, None], dims, 1.0)
+    alpha = np.where(ok, alpha, 0.0)
+    kp = np.where(ok, kp, 0)
+    p, ok_init = _initial_guess(camera, m, mask, dims, alpha)
+    if init_location is not None:
+        il = _as(init_location, n, 3)
+        p[:, :3] = np.where(np.isfinite(il), il, p[:, :3])
+        ok_init |= np.all(np.isfinite(il), axis=1) & (il[:, 2] > _MIN_DEPTH)
+    if init_rotation_y is not None:
+        ir = _as(init_rotation_y, n)
+        p[:, 3] = np.where(np.isfinite(ir), ir, p[:, 3])
+    free = np.ones((n, 4), dtype=bool)
+    if fixed_z is not None:
+        fz = _as(fixed_z, n)
+        has = np.isfinite(fz) & (fz > _MIN_DEPTH)
+        p[:, 2] = np.where(has, fz, p[:, 2])
+        free[:, 2] = ~has
+        ok_init |= has
+    n_used = mask.sum(axis=1)
+    active = ok & ok_init & (n_used >= free.sum(axis=1))
+    w = mask & active[:, None]
+
+    model = _Model(camera, dims, kp)
+    p, cost, J, converged, iters = _gauss_newton(model, p, m, w, free, active, max_iterations, step_tol,
+                                                 ftol, tie_px)
+    eye = np.eye(4)
+    # A stationary point is a solution only if the normal matrix there is not singular.
+    Jw = np.where(w[..., None] & free[:, None, :], J[:, :N_ROWS], 0.0)
+    A = np.einsum("nki,nkj->nij", Jw, Jw) + (~free)[:, :, None] * eye
+    ev = np.linalg.eigvalsh(A)
+    well = ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300)
+    valid = active & well & np.all(np.isfinite(p), axis=1) & np.isfinite(cost)
+    converged &= valid
+    n_c = np.where(active, w.sum(axis=1), mask.sum(axis=1))
+    rms = np.sqrt(np.where(np.isfinite(cost), cost, 0.0) / np.maximum(n_c, 1))
+    rms = np.where(active & np.isfinite(cost), rms, np.inf)
+    p = np.where(np.isfinite(p), p, 0.0)
+    ry = wrap_angle(p[:, 3])
+    loc = p[:, :3].copy()
+    return SolveResult(location=loc, rotation_y=ry, alpha=ry_to_alpha(ry, loc[:, 0], loc[:, 2]),
+                       valid=valid, converged=converged, residual=rms, iterations=iters, n_constraints=n_c,
+                       used=w)
+
+
+def _gauss_newton(model: _Model, p: np.ndarray, m: np.ndarray, w: np.ndarray, free: np.ndarray,
+                  active: np.ndarray, max_iterations: int, step_tol: float, ftol: float, tie_px: float):
+    """Damped Gauss-Newton from ``p`` (N, 4); returns (p, cost, J, converged, iterations).
+
+    Convergence: a tiny undamped step, an exact fit, an accepted step lowering the cost by
+    less than ``ftol`` of itself, or no descent even with heavy damping (the last two also
+    end the iteration on a crease of the cost, where two corners tie for a box edge and
+    Gauss-Newton alternates between the two sides).
+
+    Spurious minima: a minimum next to a crease can be one of the piece on this side while the
+    other side's piece fits better (seen on noiseless data). So before stopping, an edge whose
+    runner-up corner is within ``tie_px`` pixels gets one undamped step with the runner-up's
+    piece, kept (and iterated on) if it lowers the cost.
+    """
+    n = len(p)
+    eye = np.eye(4)
+    ar = np.arange(n)
+    w6 = w[:, :6]
+    fixed_eye = (~free)[:, :, None] * eye
+    d4 = np.arange(4)
+
+    def cost_of(pred, depth):
+        r = np.where(w, pred[:, :N_ROWS] - m, 0.0)
+        return r, np.where(depth > _MIN_DEPTH, (r * r).sum(axis=1), np.inf)
+
+    pred, J, depth, _ = model.evaluate(p)
+    r, cost = cost_of(pred, depth)
+    active = active & np.isfinite(cost)
+    lam = np.zeros(n)
+    done = ~active
+    converged = np.zeros(n, dtype=bool)
+    iters = np.zeros(n, dtype=np.int64)
+    tried = np.zeros((n, 6), dtype=bool)          # edges whose runner-up piece was tried
+    flip = np.full(n, -1)                          # edge to try with its runner-up piece now
+    wf = (w[..., None] & free[:, None, :])
+    for _ in range(max_iterations):
+        if done.all():
+            break
+        live = ~done
+        flipping = flip >= 0
+        Js = J[:, :N_ROWS]
+        rs = r
+        if flipping.any():
+            fi = ar[flipping]
+            Js = Js.copy()
+            rs = r.copy()
+            Js[fi, flip[fi]] = J[fi, N_ROWS + flip[fi]]
+            rs[fi, flip[fi]] = pred[fi, N_ROWS + flip[fi]] - m[fi, flip[fi]]
+        Jw = np.where(wf & live[:, None, None], Js, 0.0)
+        Jt = Jw.transpose(0, 2, 1)
+        A = Jt @ Jw
+        g = (Jt @ rs[..., None])[..., 0]
+        diag = A[:, d4, d4]
+        damp = lam[:, None] * diag + 1e-12 * (1.0 + diag)
+        A += damp[:, :, None] * eye + fixed_eye + done[:, None, None] * eye
+        step = np.linalg.solve(A, -g[..., None])[..., 0]
+        step[~free | done[:, None]] = 0.0
+        pred_n, J_n, depth_n, _ = model.evaluate(p + step)
+        r_n, cost_n = cost_of(pred_n, depth_n)
+        # Rounding-level increases count as no change, so converged steps are not rejected.
+        accept = live & (cost_n <= cost * (1.0 + 1e-12) + 1e-30)
+        improved = accept & (cost_n < cost * (1.0 - ftol))
+        accept &= ~flipping | improved                # a runner-up step is kept only if it helps
+        small = (np.abs(step).max(axis=1) < step_tol) & (lam == 0)
+        if accept.any():
+            ia = ar[accept]
+            p[ia] += step[ia]
+            pred[ia], J[ia], r[ia], cost[ia] = pred_n[ia], J_n[ia], r_n[ia], cost_n[ia]
+        iters += live
+        lam = np.where(accept, np.where(lam > 1e-7, lam / 10.0, 0.0),
+                       np.where(flipping, lam, np.maximum(lam * 10.0, 1e-4)))
+        at_min = live & ((accept & (small | ~improved)) | (cost < 1e-24) | (lam > 1e6) | (flipping & ~accept))
+        # Before stopping, try the runner-up piece of the most nearly tied edge not tried yet.
+        gap = np.where(w6 & ~tried, np.abs(pred[:, :6] - pred[:, N_ROWS:]), np.inf)
+        best = np.argmin(gap, axis=1)
+        try_flip = at_min & (cost > 1e-24) & (gap[ar, best] < tie_px)
+        flip = np.where(try_flip, best, -1)
+        tried[ar[try_flip], best[try_flip]] = True
+        lam[try_flip] = 0.0
+        newly = at_min & ~try_flip
+        converged |= newly
+        done |= newly
+    cost = np.where(active, cost, np.inf)
+    return p, cost, J, converged, iters
