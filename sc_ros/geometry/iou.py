@@ -117,6 +117,8 @@ def _rect_frame(boxes: np.ndarray):
 
 _SL = np.array([1.0, 1.0, -1.0, -1.0])
 _SW = np.array([1.0, -1.0, -1.0, 1.0])
+_DSL = np.roll(_SL, -1) - _SL          # corner k -> k+1 steps
+_DSW = np.roll(_SW, -1) - _SW
 
 
 def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -137,49 +139,43 @@ def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     bx, bz, bl, bw, bc, bs = (v[:, None] for v in _rect_frame(b))
     # Work relative to a's centre: keeps the cross products well conditioned far from 0.
     ox, oz = bx - ax, bz - az
-    # a's corners (P, 4) relative to a's centre, and b's corners.
-    pax = ac * (al * _SL) + as_ * (aw * _SW)
-    paz = -as_ * (al * _SL) + ac * (aw * _SW)
-    pbx = ox + bc * (bl * _SL) + bs * (bw * _SW)
-    pbz = oz - bs * (bl * _SL) + bc * (bw * _SW)
-    # a's edges k -> k+1 in b's frame (u along b's length, v along its width): M^T (p - c_b).
+    # a's corners (P, 4) relative to a's centre and its edge vectors k -> k+1; b's corners.
+    lx, lz, wx, wz = ac * al, -as_ * al, as_ * aw, ac * aw
+    pax = lx * _SL + wx * _SW
+    paz = lz * _SL + wz * _SW
+    ex = lx * _DSL + wx * _DSW
+    ez = lz * _DSL + wz * _DSW
+    pbx = ox + (bc * bl) * _SL + (bs * bw) * _SW
+    pbz = oz - (bs * bl) * _SL + (bc * bw) * _SW
+    # a's edges in b's frame (u along b's length, v along its width): M^T (p - c_b); clip each
+    # to |u| <= bl, |v| <= bw (Liang-Barsky).
     qx, qz = pax - ox, paz - oz
-    u0 = bc * qx - bs * qz
-    v0 = bs * qx + bc * qz
-    du = np.roll(u0, -1, axis=1) - u0
-    dv = np.roll(v0, -1, axis=1) - v0
-    t_in = np.zeros_like(u0)
-    t_out = np.ones_like(u0)
-    for p0, d, half in ((u0, du, bl), (v0, dv, bw)):
+    t_in = np.zeros_like(qx)
+    t_out = np.ones_like(qx)
+    for p0, d, half in ((bc * qx - bs * qz, bc * ex - bs * ez, bl), (bs * qx + bc * qz, bs * ex + bc * ez, bw)):
         # An edge parallel to this slab is kept whole if it lies within (or on) the slab.
         moving = d != 0
-        safe = np.where(moving, d, 1.0)
-        t1 = (-half - p0) / safe
-        t2 = (half - p0) / safe
-        within = np.abs(p0) <= half + _EPS
-        lo = np.where(moving, np.minimum(t1, t2), np.where(within, -np.inf, np.inf))
-        hi = np.where(moving, np.maximum(t1, t2), np.where(within, np.inf, -np.inf))
-        t_in = np.maximum(t_in, lo)
-        t_out = np.minimum(t_out, hi)
+        inv = 1.0 / np.where(moving, d, 1.0)
+        t1 = (-half - p0) * inv
+        t2 = (half - p0) * inv
+        fixed = np.where(np.abs(p0) <= half + _EPS, np.inf, -np.inf)
+        t_in = np.maximum(t_in, np.where(moving, np.minimum(t1, t2), -fixed))
+        t_out = np.minimum(t_out, np.where(moving, np.maximum(t1, t2), fixed))
     seg = t_in <= t_out
     t_in = np.where(seg, t_in, 0.0)
     t_out = np.where(seg, t_out, 0.0)
-    ex = np.roll(pax, -1, axis=1) - pax
-    ez = np.roll(paz, -1, axis=1) - paz
     # b's corners in a's frame, inside a?
-    ub = ac * pbx - as_ * pbz
-    vb = as_ * pbx + ac * pbz
-    b_in = (np.abs(ub) <= al + _EPS) & (np.abs(vb) <= aw + _EPS)
+    b_in = (np.abs(ac * pbx - as_ * pbz) <= al + _EPS) & (np.abs(as_ * pbx + ac * pbz) <= aw + _EPS)
     xs = np.concatenate([pax + t_in * ex, pax + t_out * ex, pbx], axis=1)
     zs = np.concatenate([paz + t_in * ez, paz + t_out * ez, pbz], axis=1)
     mask = np.concatenate([seg, seg, b_in], axis=1)
 
-    count = mask.sum(axis=1)
-    n = np.maximum(count, 1)
-    cx = np.sum(np.where(mask, xs, 0.0), axis=1, keepdims=True) / n[:, None]
-    cz = np.sum(np.where(mask, zs, 0.0), axis=1, keepdims=True) / n[:, None]
-    xs = xs - cx
-    zs = zs - cz
+    count = np.count_nonzero(mask, axis=1)
+    n = np.maximum(count, 1)[:, None]
+    xs = np.where(mask, xs, 0.0)
+    zs = np.where(mask, zs, 0.0)
+    xs -= np.einsum("ij->i", xs)[:, None] / n           # einsum: a fast row sum for narrow rows
+    zs -= np.einsum("ij->i", zs)[:, None] / n
     key = np.where(mask, _pseudo_angle(xs, zs), np.inf)
     order = np.argsort(key, axis=1)
     xs = np.take_along_axis(xs, order, axis=1)
@@ -188,7 +184,7 @@ def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # Unused slots repeat the first vertex: their shoelace terms vanish and the ring closes.
     xs = np.where(msk, xs, xs[:, :1])
     zs = np.where(msk, zs, zs[:, :1])
-    area = 0.5 * np.abs(np.sum(xs * np.roll(zs, -1, axis=1) - zs * np.roll(xs, -1, axis=1), axis=1))
+    area = 0.5 * np.abs(np.einsum("ij->i", xs * np.roll(zs, -1, axis=1) - zs * np.roll(xs, -1, axis=1)))
     return np.where(count >= 3, area, 0.0)
 
 
