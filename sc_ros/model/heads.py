@@ -37,8 +37,10 @@ class Heads(nn.Module):
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         h = self.relu(self.hidden(x))
-        w = self.width
-        return {n: self.out[n](h[:, i * w : (i + 1) * w]) for i, n in enumerate(self.names)}
+        # split (not per-head slicing): its backward is one concatenation, where ten slice
+        # backwards would each zero-fill and add a full-size gradient (measured 35 % of a step).
+        parts = torch.split(h, self.width, dim=1)
+        return {n: self.out[n](p) for n, p in zip(self.names, parts)}
 
 
 def inverse_sigmoid_transform(x: torch.Tensor) -> torch.Tensor:

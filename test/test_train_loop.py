@@ -1,0 +1,156 @@
+"""Training loop: overfit a few frames, exact resume, DDP init (world size 1, gloo), CLI config errors."""
+
+import copy
+import socket
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from test_model_codec import make_labels
+
+from sc_ros import train
+from sc_ros.geometry import box3d
+from sc_ros.geometry.camera import kitti_like_camera
+from sc_ros.model.checkpoint import load_model, read_checkpoint
+
+torch.set_num_threads(2)
+
+
+class BoxSource:
+    """Frames of 1-3 cars drawn as flat shapes: each car's projected box in one colour and its
+    projected bottom face (which shows the orientation) in another, in both views. Frame i is
+    a pure function of (seed, i)."""
+
+    def __init__(self, n, width, height, seed=0):
+        self.n, self.w, self.h, self.seed = n, width, height, seed
+        self.cam = kitti_like_camera(1242, 375).scaled(width / 1242, height / 375, width, height)
+
+    def __len__(self):
+        return self.n
+
+    def __getitem__(self, i):
+        rng = np.random.default_rng([self.seed, i])
+        objs = []
+        for k in range(int(rng.integers(1, 4))):
+            objs.append(("Car", 1.5, 1.6, 3.9, -7 + 7 * k + rng.uniform(-1, 1), 1.65, rng.uniform(10, 25),
+                         rng.uniform(-np.pi, np.pi)))
+        labels = make_labels(self.cam, objs)
+        imgs = []
+        for side in ("left", "right"):
+            img = rng.integers(40, 80, (self.h, self.w, 3)).astype(np.uint8)
+            for lab in sorted(labels, key=lambda lb: -lb.location[2]):
+                c = box3d.corners(lab.dims[None], lab.location[None], np.array([lab.rotation_y]))
+                uv = self.cam.project(c[0], side)
+                hull = cv2.convexHull(uv.astype(np.float32)).astype(np.int32)
+                cv2.fillConvexPoly(img, hull, (200, 60, 60))
+                cv2.fillConvexPoly(img, uv[:4].astype(np.int32), (60, 200, 220))
+                cv2.circle(img, tuple(int(v) for v in uv[0]), 2, (255, 255, 255), -1)  # front-left vertex
+            imgs.append(img)
+        return SimpleNamespace(image_id=f"{i:06d}", left=imgs[0], right=imgs[1], camera=self.cam, labels=labels)
+
+
+def shift_augment(sample, rng):
+    """A tiny random augmentation (vertical 0-3 px shift of both views + camera) so the
+    resume test covers the per-(seed, epoch, index) augmentation RNG."""
+    dy = int(rng.integers(0, 4))
+    cam = sample.camera.translated(0, dy, sample.camera.width, sample.camera.height)
+    out = []
+    for img in (sample.left, sample.right):
+        s = np.zeros_like(img)
+        s[dy:] = img[: img.shape[0] - dy]
+        out.append(s)
+    labels = copy.deepcopy(sample.labels)
+    for lab in labels:
+        lab.bbox = lab.bbox + np.array([0, dy, 0, dy])
+    return SimpleNamespace(image_id=sample.image_id, left=out[0], right=out[1], camera=cam, labels=labels)
+
+
+def config(tmp_path, **train_kw):
+    cfg = train.load_config(None, [])
+    cfg["model"] = {"input_width": 256, "input_height": 96, "class_names": ["Car"]}
+    cfg["train"].update({"batch_size": 2, "num_workers": 0, "precision": "fp32", "log_every": 1,
+                         "checkpoint_every": 0, "epochs": 100, "seed": 3})
+    cfg["train"].update(train_kw)
+    cfg["out_dir"] = str(tmp_path)
+    return cfg
+
+
+def test_overfit_few_frames(tmp_path):
+    """The loss on 2 frames falls at least 10x within 45 CPU steps (fixed loss weights)."""
+    cfg = config(tmp_path, lr=1e-3, loss_weighting="fixed", max_steps=45, grad_clip=10.0)
+    tr = train.Trainer(cfg, source=BoxSource(2, 256, 96), augment=False, quiet=True)
+    losses = []
+    it = iter(tr.loader())
+    for _ in range(45):
+        losses.append(tr.train_step(next(it))["loss"])
+        if len(losses) >= 3 and np.mean(losses[-3:]) * 10 <= losses[0]:
+            break
+    assert np.mean(losses[-3:]) * 10 <= losses[0], losses
+
+
+def test_resume_gives_the_same_next_loss(tmp_path):
+    src = BoxSource(4, 128, 64)
+    kw = dict(max_steps=5)
+    base = config(tmp_path / "a", **kw)
+    base["model"].update(input_width=128, input_height=64)
+    full = train.Trainer(copy.deepcopy(base), source=src, augment=shift_augment, quiet=True).run()
+
+    part_cfg = copy.deepcopy(base)
+    part_cfg["out_dir"] = str(tmp_path / "b")
+    part_cfg["train"]["max_steps"] = 3  # stops mid-epoch 1 (2 steps per epoch)
+    train.Trainer(part_cfg, source=src, augment=shift_augment, quiet=True).run()
+    ckpt = read_checkpoint(tmp_path / "b" / "last.pt")
+    assert ckpt["step"] == 3 and ckpt["optimizer"] is not None and ckpt["rng"] is not None
+    assert ckpt["train_config"]["train"]["max_steps"] == 3 and ckpt["revision"]
+    resumed_cfg = copy.deepcopy(ckpt["train_config"])
+    resumed_cfg["train"]["max_steps"] = 5
+    resumed = train.Trainer(resumed_cfg, resume=ckpt, source=src, augment=shift_augment, quiet=True).run()
+    assert resumed["loss"] == full["loss"] and resumed["raw_sum"] == full["raw_sum"]
+    # The CSV log continued where it stopped.
+    rows = (tmp_path / "b" / "train_log.csv").read_text().strip().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3", "4", "5"]
+    model, meta = load_model(tmp_path / "b" / "last.pt")
+    assert meta["step"] == 5 and meta["class_names"] == ("Car",)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ddp_world_size_one_gloo(tmp_path, monkeypatch):
+    import torch.distributed as dist
+
+    monkeypatch.setenv("RANK", "0")
+    monkeypatch.setenv("WORLD_SIZE", "1")
+    monkeypatch.setenv("LOCAL_RANK", "0")
+    monkeypatch.setenv("MASTER_ADDR", "127.0.0.1")
+    monkeypatch.setenv("MASTER_PORT", str(_free_port()))
+    cfg = config(tmp_path, max_steps=2)
+    cfg["model"].update(input_width=128, input_height=64)
+    try:
+        tr = train.Trainer(cfg, source=BoxSource(4, 128, 64), augment=False, quiet=True)
+        assert tr.distributed and dist.get_world_size() == 1 and dist.get_backend() == "gloo"
+        assert isinstance(tr.ddp, torch.nn.parallel.DistributedDataParallel)
+        out = tr.run()
+        assert np.isfinite(out["loss"])
+        assert (tmp_path / "last.pt").is_file()
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def test_config_errors(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("train:\n  batch_sise: 4\n")
+    with pytest.raises(train.ConfigError, match="train.batch_sise"):
+        train.load_config(str(p))
+    with pytest.raises(train.ConfigError, match="model"):
+        train.load_config(None, ["model.kernal=radius"])
+    cfg = train.load_config(None, ["train.batch_size=3", "model.kernel=radius", "data.synth.foo=1"])
+    assert cfg["train"]["batch_size"] == 3 and cfg["model"]["kernel"] == "radius"
+    with pytest.raises(train.ConfigError, match="expected section.key=value"):
+        train.load_config(None, ["oops"])
