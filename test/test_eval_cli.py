@@ -170,3 +170,18 @@ def test_gt_right_boxes_are_p3_projections(dataset, tmp_path):
     big = type(cam)(cam.P_left, cam.P_right, 1242, 375)
     assert gt_right_boxes(labels, big).shape == (len(labels), 4)
     assert sum("nominal" in w for w in inp.warnings) == 1
+
+
+def test_devkit_data_subfolder(dataset, tmp_path):
+    """``--pred results/<name>`` with the files in ``data/`` (the devkit's layout) works too."""
+    import shutil
+
+    split, p = dataset
+    shutil.copytree(p["results"], tmp_path / "mine" / "data")
+    a = load_kitti_dirs(p["label_2"], tmp_path / "mine", p["split"])
+    b = load_kitti_dirs(p["label_2"], p["results"], p["split"])
+    from sc_ros.data.kitti_label import format_label_line
+
+    lines = [[format_label_line(x) for x in f] for f in a.pred]
+    assert lines == [[format_label_line(x) for x in f] for f in b.pred]
+    assert sum(map(len, lines)) > 100 and not a.warnings

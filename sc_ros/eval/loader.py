@@ -7,6 +7,9 @@ files. Rules: a missing result file counts as no detections (one warning gives t
 result file for an image outside the split is ignored (one warning); a malformed line raises
 ``KittiFormatError`` naming ``file:line``; a missing ground truth file is an error.
 
+As in the devkit's ``results/<name>/data/`` layout, a result folder holding no ``.txt`` file
+but a ``data`` subfolder is read from ``data`` (the same for the right-box folder).
+
 Right boxes (stereo AP_2D): ``<pred_right_dir>/<id>.txt`` is parallel to the result file:
 the same 16-field format, line k (blank lines skipped) holding the right-image box of the
 detection on line k of the result file. Only the type (which must equal the result line's)
@@ -91,6 +94,12 @@ def _short(ids: list[str], n: int = 5) -> str:
     return ", ".join(ids[:n]) + (", ..." if len(ids) > n else "")
 
 
+def _devkit_data_dir(path: Path) -> Path:
+    if path.is_dir() and (path / "data").is_dir() and not any(path.glob("*.txt")):
+        return path / "data"
+    return path
+
+
 def gt_right_boxes(labels: list[KittiLabel], camera: StereoCamera) -> np.ndarray:
     """Right-image boxes (n, 4) in pixels of GT labels: the 3D box projected with ``P_right``,
     clipped to the image. DontCare lines, boxes with non-positive dimensions and boxes not
@@ -122,6 +131,7 @@ def load_kitti_dirs(gt_dir: str | os.PathLike, pred_dir: str | os.PathLike, spli
         raise FileNotFoundError(f"{gt_dir}: ground truth folder not found")
     if not pred_dir.is_dir():
         raise FileNotFoundError(f"{pred_dir}: prediction folder not found")
+    pred_dir = _devkit_data_dir(pred_dir)
     warnings: list[str] = []
     ids = read_split(split) if split is not None else sorted(p.stem for p in gt_dir.glob("*.txt"))
     id_set = set(ids)
@@ -129,7 +139,7 @@ def load_kitti_dirs(gt_dir: str | os.PathLike, pred_dir: str | os.PathLike, spli
     if extra:
         warnings.append(f"{len(extra)} prediction file(s) in {pred_dir} for images not in the "
                         f"{'split' if split is not None else 'ground truth'} ignored: {_short(extra)}")
-    right_dir = Path(pred_right_dir) if pred_right_dir is not None else None
+    right_dir = _devkit_data_dir(Path(pred_right_dir)) if pred_right_dir is not None else None
     camera_dir = None
     image_dirs: list[Path] = []
     if right_dir is not None:
