@@ -83,14 +83,18 @@ def test_missing_and_extra_prediction_files(dataset, tmp_path, capsys):
         (p["results"] / f"{img_id}.txt").unlink()
         (p["results_right"] / f"{img_id}.txt").unlink()
     (p["results"] / "999999.txt").write_text("Car 0 0 0 1 1 50 50 1.5 1.6 3.9 0 1.6 10 0 0.99\n")
+    # An empty file (and its empty right-box file) is simply an image without detections.
+    (p["results"] / f"{split.ids[3]}.txt").write_text("\n")
+    (p["results_right"] / f"{split.ids[3]}.txt").write_text("")
     inp = load_kitti_dirs(p["label_2"], p["results"], p["split"], pred_right_dir=p["results_right"])
     assert len(inp.warnings) == 3          # missing files, the extra file, nominal image size
     assert any("3 of 60 prediction file(s) missing" in w for w in inp.warnings)
     assert any("1 prediction file(s)" in w and "999999" in w for w in inp.warnings)
-    assert inp.ids == split.ids and all(inp.pred[k] == [] for k in range(3))
+    assert inp.ids == split.ids and all(inp.pred[k] == [] for k in range(4))
+    assert inp.pred_right[3].shape == (0, 4)
     # Missing = empty: same as evaluating with those detections removed in memory.
     ref = load_kitti_dirs(p0["label_2"], p0["results"], p0["split"])
-    for k in range(3):
+    for k in range(4):
         ref.pred[k] = []
     assert report.to_json(evaluate(inp.gt, inp.pred)) == report.to_json(evaluate(ref.gt, ref.pred))
     rc = main(["eval", "--gt", str(p["label_2"]), "--pred", str(p["results"]), "--split", str(p["split"])])

@@ -27,6 +27,9 @@ height ranges ``[y - h, y]`` (y points down; the box spans from the bottom y up 
 ``1`` intersection over the area/volume of ``b``. Evaluation calls these with the detection
 as ``a``: the devkit removes detections inside DontCare regions with ``criterion=0``.
 
+The devkit computes these in double precision (Boost polygons); the Python port's rotated
+IoU runs in float32 (``rotate_iou_gpu_eval``), so its values can differ by ~1e-7.
+
 A pair whose denominator is 0 (degenerate boxes) overlaps 0 here; the devkit divides 0 by 0
 (NaN), which no threshold test passes either, so matching is the same.
 """
