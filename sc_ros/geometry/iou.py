@@ -118,10 +118,12 @@ def _rect_frame(boxes: np.ndarray):
             np.cos(boxes[:, 6]), np.sin(boxes[:, 6]))
 
 
-_SL = np.array([1.0, 1.0, -1.0, -1.0])
-_SW = np.array([1.0, -1.0, -1.0, 1.0])
-_DSL = np.roll(_SL, -1) - _SL          # corner k -> k+1 steps
-_DSW = np.roll(_SW, -1) - _SW
+# Corner signs (along l, along w) in the devkit's order, as (4, 1) columns: the work below is
+# laid out (corners, pairs) so that numpy's inner loops run over the long pair axis.
+_SL = np.array([1.0, 1.0, -1.0, -1.0])[:, None]
+_SW = np.array([1.0, -1.0, -1.0, 1.0])[:, None]
+_DSL = np.roll(_SL, -1, axis=0) - _SL          # corner k -> k+1 steps
+_DSW = np.roll(_SW, -1, axis=0) - _SW
 
 
 def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -136,20 +138,21 @@ def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
-    if a.shape[0] == 0:
+    n_pairs = a.shape[0]
+    if n_pairs == 0:
         return np.zeros(0)
-    ax, az, al, aw, ac, as_ = (v[:, None] for v in _rect_frame(a))
-    bx, bz, bl, bw, bc, bs = (v[:, None] for v in _rect_frame(b))
+    ax, az, al, aw, ac, as_ = _rect_frame(a)
+    bx, bz, bl, bw, bc, bs = _rect_frame(b)
     # Work relative to a's centre: keeps the cross products well conditioned far from 0.
     ox, oz = bx - ax, bz - az
-    # a's corners (P, 4) relative to a's centre and its edge vectors k -> k+1; b's corners.
+    # a's corners (4, P) relative to a's centre and its edge vectors k -> k+1; b's corners.
     lx, lz, wx, wz = ac * al, -as_ * al, as_ * aw, ac * aw
-    pax = lx * _SL + wx * _SW
-    paz = lz * _SL + wz * _SW
-    ex = lx * _DSL + wx * _DSW
-    ez = lz * _DSL + wz * _DSW
-    pbx = ox + (bc * bl) * _SL + (bs * bw) * _SW
-    pbz = oz - (bs * bl) * _SL + (bc * bw) * _SW
+    pax = _SL * lx + _SW * wx
+    paz = _SL * lz + _SW * wz
+    ex = _DSL * lx + _DSW * wx
+    ez = _DSL * lz + _DSW * wz
+    pbx = ox + _SL * (bc * bl) + _SW * (bs * bw)
+    pbz = oz - _SL * (bs * bl) + _SW * (bc * bw)
     # a's edges in b's frame (u along b's length, v along its width): M^T (p - c_b); clip each
     # to |u| <= bl, |v| <= bw (Liang-Barsky).
     qx, qz = pax - ox, paz - oz
@@ -169,21 +172,20 @@ def footprint_intersection_area(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     t_out = np.where(seg, t_out, 0.0)
     # b's corners in a's frame, inside a?
     b_in = (np.abs(ac * pbx - as_ * pbz) <= al + _EPS) & (np.abs(as_ * pbx + ac * pbz) <= aw + _EPS)
-    xs = np.concatenate([pax + t_in * ex, pax + t_out * ex, pbx], axis=1)
-    zs = np.concatenate([paz + t_in * ez, paz + t_out * ez, pbz], axis=1)
-    mask = np.concatenate([seg, seg, b_in], axis=1)
+    mask = np.concatenate([seg, seg, b_in], axis=0)                       # (12, P)
+    xs = np.where(mask, np.concatenate([pax + t_in * ex, pax + t_out * ex, pbx], axis=0), 0.0)
+    zs = np.where(mask, np.concatenate([paz + t_in * ez, paz + t_out * ez, pbz], axis=0), 0.0)
 
-    count = np.count_nonzero(mask, axis=1)
-    n = np.maximum(count, 1)[:, None]
-    xs = np.where(mask, xs, 0.0)
-    zs = np.where(mask, zs, 0.0)
-    xs -= np.einsum("ij->i", xs)[:, None] / n           # einsum: a fast row sum for narrow rows
-    zs -= np.einsum("ij->i", zs)[:, None] / n
+    count = np.count_nonzero(mask, axis=0)
+    n = np.maximum(count, 1)
+    xs -= xs.sum(axis=0) / n
+    zs -= zs.sum(axis=0) / n
     key = np.where(mask, _pseudo_angle(xs, zs), np.inf)
-    order = np.argsort(key, axis=1)
-    xs = np.take_along_axis(xs, order, axis=1)
-    zs = np.take_along_axis(zs, order, axis=1)
-    msk = np.take_along_axis(mask, order, axis=1)
+    # Sort each pair's points by angle: argsort along rows of the (P, 12) transpose.
+    order = np.argsort(key.T, axis=1) + (np.arange(n_pairs) * 12)[:, None]
+    xs = xs.T.ravel()[order]
+    zs = zs.T.ravel()[order]
+    msk = mask.T.ravel()[order]
     # Unused slots repeat the first vertex: their shoelace terms vanish and the ring closes.
     xs = np.where(msk, xs, xs[:, :1])
     zs = np.where(msk, zs, zs[:, :1])
