@@ -20,7 +20,7 @@ stereo_centernet:
     # Dense photometric alignment: none, all, or screened (visible only).
     dense_alignment: screened
     # Alignment depth search half-range in metres.
-    align_search_range: 1.5
+    align_search_range: 3.0
     # Alignment coarse depth step in metres.
     align_search_step: 0.1
     # Classes to publish (a subset of the model's classes).

@@ -34,7 +34,7 @@ PARAMS: tuple[Param, ...] = (
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
     Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
           choices=ALIGN_MODES),
-    Param("align_search_range", 1.5, "Alignment depth search half-range in metres.", range=(0.05, 10.0)),
+    Param("align_search_range", 3.0, "Alignment depth search half-range in metres.", range=(0.05, 10.0)),
     Param("align_search_step", 0.1, "Alignment coarse depth step in metres.", range=(0.005, 1.0)),
     Param("class_names", ["Car", "Pedestrian", "Cyclist"],
           "Classes to publish (a subset of the model's classes)."),

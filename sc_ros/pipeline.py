@@ -1,0 +1,245 @@
+"""StereoDetector: (left, right, StereoCamera) -> list[Object3D]. One code path for the CLI,
+the node and the bag tools.
+
+Stages (timed in ``last_timing``, milliseconds):
+
+1. preprocess: any image size -> the network input size. Images larger than the input are
+   scaled down by ``s = min(W_in / W, H_in / H)``; then both are padded at the right and
+   bottom with black to the input size (the paper pads KITTI's 1242x375 to 1280x384). No
+   crop, so nothing is lost; results are mapped back by dividing pixel coordinates by ``s``.
+2. network: one forward over the stereo pair (fastest precision the CPU offers).
+3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
+   mapped back to camera pixels.
+4. keypoints + solve: perspective keypoint from alpha (nearest bottom vertex, no classifier);
+   Gauss-Newton on the 7 constraints (box, right box columns, keypoint column) per the
+   checkpoint's keypoint strategy (four vertices / one keypoint / none) with the camera's
+   full P matrices, at the camera image's native resolution.
+5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
+6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
+   (visible objects only, the paper's method), ``all`` or ``none``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sc_ros.geometry import box3d
+from sc_ros.geometry.align import align_boxes
+from sc_ros.geometry.camera import StereoCamera
+from sc_ros.geometry.keypoints import perspective_keypoint_index
+from sc_ros.geometry.object3d import Object3D
+from sc_ros.geometry.occlusion import screen_occlusion
+from sc_ros.geometry.solver import solve_boxes
+
+ALIGN_MODES = ("none", "all", "screened")
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
+
+
+def default_model_path() -> Path:
+    """The model shipped in ``models/`` (override with ``SC_ROS_MODEL``)."""
+    env = os.environ.get("SC_ROS_MODEL")
+    return Path(env) if env else MODELS_DIR / DEFAULT_MODEL
+
+
+@dataclasses.dataclass
+class Preprocessed:
+    """Network-input images (H_in x W_in x 3 uint8) and the scale s that maps camera pixels to them."""
+
+    left: np.ndarray
+    right: np.ndarray
+    scale: float
+
+
+def fit_to_input(img: np.ndarray, width: int, height: int) -> tuple[np.ndarray, float]:
+    """Scale down (never up) to fit ``width`` x ``height``, then pad right/bottom with black."""
+    h, w = img.shape[:2]
+    s = min(1.0, width / w, height / h)
+    if s < 1.0:
+        nw, nh = min(width, max(1, round(w * s))), min(height, max(1, round(h * s)))
+        img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+        s = nw / w  # the horizontal scale actually applied (rows scale by nh / h, equal to rounding)
+    out = np.zeros((height, width, 3), np.uint8)
+    out[: img.shape[0], : img.shape[1]] = img
+    return out, s
+
+
+class StereoDetector:
+    """Stereo CenterNet detector.
+
+    ``checkpoint``: path of a checkpoint written by ``sc-ros train``. Options (all live via
+    :meth:`set_options`, except ``precision``/``input_size``): ``score_threshold`` (centre
+    heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
+    0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
+    ``align_search_range`` (m), ``align_search_step`` (m, the coarse step at the object's
+    depth, converted to a disparity step), ``keypoint_strategy`` (four | one | none; default
+    the checkpoint's), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
+    """
+
+    def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
+                 input_size: tuple[int, int] | None = None, **options):
+        from sc_ros.model.checkpoint import load_model
+        from sc_ros.model.infer import Predictor
+
+        self.device = device
+        if device.startswith("cuda"):
+            import torch
+
+            if not torch.cuda.is_available():
+                raise RuntimeError(f"device {device!r} requested but CUDA is not available")
+        model, meta = load_model(checkpoint, device=device)
+        self.meta = meta
+        cfg = meta["config"]
+        if input_size is not None:
+            cfg = dataclasses.replace(cfg, input_width=int(input_size[0]), input_height=int(input_size[1]))
+        self.cfg = cfg
+        self.predictor = Predictor(model, cfg, precision=precision, device=device)
+        self.options = {
+            "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
+            "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_range": 3.0,
+            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints,
+        }
+        self.last_timing: dict[str, float] = {}
+        self.set_options(**options)
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return self.cfg.class_names
+
+    def set_options(self, **options) -> None:
+        """Change thresholds / alignment settings; effective on the next call."""
+        for k, v in options.items():
+            if k == "class_priors":
+                self.cfg = dataclasses.replace(self.cfg, class_priors={**self.cfg.class_priors, **v})
+                self.predictor.cfg = self.cfg
+                continue
+            if k not in self.options:
+                raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
+            if k == "dense_alignment" and v not in ALIGN_MODES:
+                raise ValueError(f"dense_alignment must be one of {ALIGN_MODES}, got {v!r}")
+            if k == "keypoint_strategy" and v not in ("four", "one", "none"):
+                raise ValueError(f"keypoint_strategy must be four, one or none, got {v!r}")
+            self.options[k] = v
+
+    # ---- public entries ---------------------------------------------------------------------
+    def detect(self, left: np.ndarray, right: np.ndarray, camera: StereoCamera) -> list[Object3D]:
+        """Detect objects in one rectified stereo pair (uint8 HxWx3 RGB, camera at that size)."""
+        return self.detect_batch([left], [right], [camera])[0]
+
+    def detect_batch(self, lefts, rights, cameras) -> list[list[Object3D]]:
+        """Several stereo pairs in one network forward (each pair may have its own size/camera)."""
+        t0 = time.perf_counter()
+        pre = []
+        for left, right, cam in zip(lefts, rights, cameras):
+            _check_pair(left, right, cam)
+            lp, s = fit_to_input(left, self.cfg.input_width, self.cfg.input_height)
+            rp, _ = fit_to_input(right, self.cfg.input_width, self.cfg.input_height)
+            pre.append(Preprocessed(lp, rp, s))
+        t1 = time.perf_counter()
+        out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
+        t2 = time.perf_counter()
+        from sc_ros.model.decode import decode
+
+        dets = decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
+                      vertex_threshold=float(self.options["keypoint_threshold"]),
+                      k=int(self.options["max_detections"]))
+        t3 = time.perf_counter()
+        results, timing = [], {"solve": 0.0, "screening": 0.0, "alignment": 0.0}
+        for d, p, left, right, cam in zip(dets, pre, lefts, rights, cameras):
+            results.append(self._geometry(d, p.scale, left, right, cam, timing))
+        t4 = time.perf_counter()
+        self.last_timing = {
+            "preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "decode": (t3 - t2) * 1e3,
+            "keypoints_solve": timing["solve"] * 1e3, "screening": timing["screening"] * 1e3,
+            "alignment": timing["alignment"] * 1e3, "postprocess": (t4 - t2) * 1e3, "total": (t4 - t0) * 1e3,
+            "objects": float(sum(len(r) for r in results)),
+        }
+        return results
+
+    # ---- internals ---------------------------------------------------------------------------
+    def _tensor(self, images):
+        from sc_ros.model.network import images_to_tensor
+
+        return images_to_tensor(images)
+
+    def _geometry(self, d, s: float, left, right, cam: StereoCamera, timing: dict) -> list[Object3D]:
+        n = len(d.scores)
+        if n == 0:
+            return []
+        ta = time.perf_counter()
+        W, H = cam.width, cam.height
+        bl = box3d.clip_boxes(d.box_left / s, W, H)
+        br = box3d.clip_boxes(d.box_right / s, W, H)
+        verts = d.vertices / s
+        thr = float(self.options["keypoint_threshold"])
+        strategy = self.options["keypoint_strategy"]
+        if d.vertices.shape[1] == 0:
+            strategy = "none"  # the network has no keypoint heads
+        kp = perspective_keypoint_index(d.alpha)
+        u_p, vertices, vmask = None, None, None
+        if strategy in ("one", "four"):
+            if verts.shape[1] == 4:
+                vp = verts[np.arange(n), kp]
+                ok = d.vertex_scores[np.arange(n), kp] >= thr
+            else:  # a "one" model predicts the perspective keypoint only
+                vp, ok = verts[:, 0], d.vertex_scores[:, 0] >= thr
+            u_p = np.where(ok, vp[:, 0], np.nan)
+        if strategy == "four" and verts.shape[1] == 4:
+            vertices, vmask = verts, d.vertex_scores >= thr
+        init = None
+        if np.all(np.isfinite(d.depth)) and len(d.depth) == n:  # "none" model: centre depth head
+            cx, cy = (bl[:, 0] + bl[:, 2]) / 2, bl[:, 3]
+            z = d.depth
+            init = cam.backproject_left(cx, cy, z)
+        sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
+                          init_location=init)
+        loc, ry = sol.location, sol.rotation_y
+        tb = time.perf_counter()
+        good = np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
+        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)
+        tc = time.perf_counter()
+        refined = np.zeros(n, bool)
+        mode = self.options["dense_alignment"]
+        if mode != "none" and good.any():
+            idx = np.where(good)[0]
+            z_med = float(np.median(loc[idx, 2]))
+            disp = cam.fx * cam.baseline / max(z_med, 1e-3)
+            step_px = max(0.05, disp * float(self.options["align_search_step"]) / max(z_med, 1e-3))
+            res = align_boxes(cam, left, right, d.dims[idx], loc[idx], ry[idx], box_left=bl[idx],
+                              box_right=br[idx], u_p=None if u_p is None else u_p[idx],
+                              occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
+                              search_range=float(self.options["align_search_range"]),
+                              coarse_step_px=min(step_px, 2.0))
+            loc = loc.copy()
+            ry = ry.copy()
+            loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined
+        td = time.perf_counter()
+        timing["solve"] += tb - ta
+        timing["screening"] += tc - tb
+        timing["alignment"] += td - tc
+        out = []
+        names = self.cfg.class_names
+        kps = cam.project_left(box3d.bottom_vertices(d.dims, loc, ry))
+        for i in np.where(good)[0]:
+            alpha = float(box3d.ry_to_alpha(ry[i], loc[i, 0], loc[i, 2]))
+            out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(d.scores[i]), box_left=bl[i],
+                                box_right=br[i], dims=d.dims[i], location=loc[i], rotation_y=float(ry[i]),
+                                alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
+        return out
+
+
+def _check_pair(left: np.ndarray, right: np.ndarray, cam: StereoCamera) -> None:
+    for name, img in (("left", left), ("right", right)):
+        if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"{name} image must be uint8 HxWx3 RGB, got "
+                             f"{getattr(img, 'dtype', type(img))} {getattr(img, 'shape', '')}")
+    if left.shape != right.shape:
+        raise ValueError(f"left {left.shape} and right {right.shape} images differ in size")
+    if (left.shape[1], left.shape[0]) != cam.size:
+        raise ValueError(f"camera is {cam.width}x{cam.height} but images are {left.shape[1]}x{left.shape[0]}")
