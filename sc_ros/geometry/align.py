@@ -1,0 +1,317 @@
+"""Dense photometric alignment (after Stereo R-CNN): refine each visible object's depth by
+matching its left-image pixels into the right image.
+
+For every object the occlusion screening marks visible:
+
+1. **Pixels**: a grid (at most ``max_pixels``, integer pixel centres) over the lower half of
+   the left 2D box, between the columns of the two boundary keypoints (the bottom vertices
+   projecting leftmost and rightmost). The lower half shows the body, not glass or sky.
+2. **Per-pixel depth offsets**: each pixel's ray is intersected with the two vertical faces
+   of the current 3D box that meet at the vertex nearest the camera (the visible faces); the
+   entry point is the farther of the two plane hits (slab rule for a convex box). A pixel
+   whose ray misses both faces (background between the keypoints) is dropped. The offset
+   ``dz_i = Z_i - z`` is relative to the box's location depth z.
+3. **Cost** of a hypothesis z: the mean absolute difference (``cost='sad'``) or one minus the
+   zero-mean normalised cross-correlation (``cost='ncc'``) between the left pixels and the
+   right image sampled bilinearly where the point at depth ``z + dz_i`` on each pixel's ray
+   projects (the full P matrices; for a rectified pair this is the column ``u - d`` with
+   ``d = f*b / (z + dz_i)``).
+4. **Search**: coarse hypotheses spaced uniformly in disparity over ``z +- search_range``
+   metres, ``coarse_step_px`` apart (at most ``max_coarse`` of them, so near objects get a
+   coarser step), then ``fine_steps`` hypotheses spanning one coarse step either side of the
+   best with the offsets recomputed there, then a parabola through the best fine cost and
+   its neighbours for sub-step precision.
+5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
+   (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
+   the viewing ray of its bottom centre (its left-image position kept) with alpha unchanged.
+
+Everything is vectorised across objects, pixels and hypotheses (arrays padded to the largest
+object). Images are uint8 (or float) HxWx3 RGB or HxW grey; only the rows in use are
+converted to grey.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sc_ros.geometry.box3d import alpha_to_ry, bottom_vertices, box2d_from_box3d, corners, ry_to_alpha
+from sc_ros.geometry.camera import StereoCamera
+from sc_ros.geometry.keypoints import perspective_keypoint_index_from_ry
+from sc_ros.geometry.occlusion import screen_occlusion
+from sc_ros.geometry.solver import solve_boxes
+
+_SX = np.array([1.0, 1.0, -1.0, -1.0])   # bottom vertex k sits at (SX*l/2, 0, SZ*w/2)
+_SZ = np.array([1.0, -1.0, -1.0, 1.0])
+_GREY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class AlignResult:
+    """Per object (N): ``location`` (N, 3) bottom centre (metres), ``rotation_y`` (N,) radians,
+    ``refined`` (N,) alignment ran and moved the box, ``occluded`` (N,) the screening result,
+    ``depth_shift`` (N,) metres added to z, ``cost`` (N,) final matching cost (inf if not run),
+    ``n_pixels`` (N,) pixels used."""
+
+    location: np.ndarray
+    rotation_y: np.ndarray
+    refined: np.ndarray
+    occluded: np.ndarray
+    depth_shift: np.ndarray
+    cost: np.ndarray
+    n_pixels: np.ndarray
+
+
+def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims: np.ndarray,
+                location: np.ndarray, rotation_y: np.ndarray, *, box_left: np.ndarray | None = None,
+                box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
+                occluded: np.ndarray | None = None, screen: bool = True, cost: str = "sad",
+                search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 24,
+                fine_steps: int = 11, max_pixels: int = 300, min_pixels: int = 30) -> AlignResult:
+    """Refine the depth of N objects by dense alignment (module docstring).
+
+    ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
+    ``box_left`` (N, 4) the measured left 2D boxes (default: the projected 3D boxes);
+    ``box_right``/``u_p`` the other solver measurements, enabling the re-solve of x, y, theta;
+    ``occluded`` (N,) precomputed screening flags (else ``screen`` runs Algorithm 1, or no
+    screening when False). Occluded objects are returned unchanged.
+    """
+    if cost not in ("sad", "ncc"):
+        raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
+    loc0 = np.asarray(location, dtype=np.float64).reshape(-1, 3)
+    n = len(loc0)
+    dims = np.asarray(dims, dtype=np.float64).reshape(n, 3)
+    ry0 = np.asarray(rotation_y, dtype=np.float64).reshape(n)
+    _check_image(left, camera, "left")
+    _check_image(right, camera, "right")
+    c3 = corners(dims, loc0, ry0)
+    if box_left is None:
+        bl, _ = box2d_from_box3d(camera, c3, "left", clip=True)
+    else:
+        bl = np.asarray(box_left, dtype=np.float64).reshape(n, 4)
+    if occluded is not None:
+        occ = np.asarray(occluded, dtype=bool).reshape(n)
+    elif screen:
+        occ = screen_occlusion(bl, loc0[:, 2], camera.width)
+    else:
+        occ = np.zeros(n, dtype=bool)
+    unchanged = AlignResult(loc0.copy(), ry0.copy(), np.zeros(n, bool), occ, np.zeros(n), np.full(n, np.inf),
+                            np.zeros(n, np.int64))
+    ok = ~occ & np.all(np.isfinite(loc0), axis=1) & np.isfinite(ry0) & (loc0[:, 2] > 1.0) & \
+        np.all(np.isfinite(bl), axis=1) & np.all(dims > 0, axis=1) & (camera.camera_depth(c3).min(axis=1) > 0.5)
+    idx = np.where(ok)[0]
+    if len(idx) == 0:
+        return unchanged
+    d, L, P, R = dims[idx], loc0[idx], ry0[idx], bl[idx]
+
+    # 1. pixel grids, padded to M.
+    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels)
+    rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
+    rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
+    gl = _grey_rows(left, rows_lo, rows_hi)
+    gr = _grey_rows(right, rows_lo, rows_hi)
+    W = camera.width
+    lv = gl[np.where(valid, vs - rows_lo, 0).astype(np.int64), us.astype(np.int64)]  # (K, M)
+    A, B = camera._ray_affine(us, vs)                                             # (K, M, 3)
+    h0 = A @ camera.P_right[:, :3].T + camera.P_right[:, 3]
+    h1 = B @ camera.P_right[:, :3].T
+
+    # 2.-4. coarse search with offsets from the initial box, fine search with offsets from the
+    # coarse best.
+    z0 = L[:, 2]
+    fb = camera.fx * camera.baseline
+    zmin = np.maximum(z0 - search_range, 1.0)
+    zmax = z0 + search_range
+    span_px = fb / zmin - fb / zmax
+    hc = np.clip(np.ceil(span_px / coarse_step_px).astype(np.int64) + 1, 3, max_coarse)
+    H = int(hc.max())
+    t = np.minimum(np.arange(H)[None, :], hc[:, None] - 1) / (hc[:, None] - 1)   # (K, H) in [0, 1]
+    q = 1.0 / zmax[:, None] + t * (1.0 / zmin[:, None] - 1.0 / zmax[:, None])   # inverse depth
+    dz, hit = _depth_offsets(camera, d, L, P, A, B, valid)
+    c_coarse, npx = _costs(1.0 / q, dz, hit, lv, h0, h1, gr, rows_lo, W, cost, min_pixels)
+    b = np.argmin(c_coarse, axis=1)
+    kk = np.arange(len(idx))
+    dq = (1.0 / zmin - 1.0 / zmax) / (hc - 1)            # coarse spacing in inverse depth
+    z_c = 1.0 / q[kk, b]
+    # Offsets again at the coarse best (box slid along its viewing ray to that depth); the fine
+    # grid spans one coarse step either side, the parabola refines between its samples.
+    Lc = _slide(camera, L, z_c)
+    dz, hit = _depth_offsets(camera, d, Lc, P, A, B, valid)
+    nf = max(int(fine_steps) // 2, 1)
+    f = np.arange(-nf, nf + 1) / nf                                               # (F,)
+    qf = q[kk, b][:, None] + f[None, :] * dq[:, None]
+    qf = np.maximum(qf, 1e-3)
+    c_fine, npx = _costs(1.0 / qf, dz, hit, lv, h0, h1, gr, rows_lo, W, cost, min_pixels)
+    j = np.argmin(c_fine, axis=1)
+    jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, 2 * nf)
+    cm, c0, cp = c_fine[kk, jm], c_fine[kk, j], c_fine[kk, jp]
+    denom = cm - 2.0 * c0 + cp
+    inner = (j > 0) & (j < 2 * nf) & np.isfinite(denom) & (denom > 0)
+    off = np.where(inner, 0.5 * (cm - cp) / np.where(inner, denom, 1.0), 0.0)
+    q_best = qf[kk, j] + np.clip(off, -0.5, 0.5) * (dq / nf)
+    z_new = 1.0 / q_best
+    good = np.isfinite(c0) & (npx >= min_pixels) & (z_new > 1.0) & np.isfinite(z_new)
+
+    # 5. re-solve x, y, theta with z held.
+    loc_new = _slide(camera, L, z_new)
+    alpha0 = ry_to_alpha(P, L[:, 0], L[:, 2])
+    ry_new = alpha_to_ry(alpha0, loc_new[:, 0], loc_new[:, 2])
+    if box_right is not None:
+        br = np.asarray(box_right, dtype=np.float64).reshape(n, 4)[idx]
+        up = None if u_p is None else np.asarray(u_p, dtype=np.float64).reshape(n)[idx]
+        sol = solve_boxes(camera, R, br, up, d, alpha0,
+                          keypoint_index=None, fixed_z=z_new, init_location=loc_new, init_rotation_y=ry_new)
+        use = sol.valid & good
+        loc_new = np.where(use[:, None], sol.location, loc_new)
+        ry_new = np.where(use, sol.rotation_y, ry_new)
+
+    out_loc = loc0.copy()
+    out_ry = ry0.copy()
+    refined = np.zeros(n, dtype=bool)
+    out_cost = np.full(n, np.inf)
+    shift = np.zeros(n)
+    npix = np.zeros(n, dtype=np.int64)
+    gi = idx[good]
+    out_loc[gi] = loc_new[good]
+    out_ry[gi] = ry_new[good]
+    refined[gi] = True
+    shift[gi] = z_new[good] - z0[good]
+    out_cost[idx] = np.where(good, c0, np.inf)
+    npix[idx] = npx
+    return AlignResult(out_loc, out_ry, refined, occ, shift, out_cost, npix)
+
+
+def _check_image(img: np.ndarray, camera: StereoCamera, name: str) -> None:
+    shape = np.shape(img)
+    if len(shape) not in (2, 3) or shape[0] != camera.height or shape[1] != camera.width:
+        raise ValueError(f"{name} image: expected {camera.height}x{camera.width}(x3), got shape {shape}")
+
+
+def _grey_rows(img: np.ndarray, r0: int, r1: int) -> np.ndarray:
+    """Rows r0..r1 (inclusive) of an image as float32 grey (0..255 for uint8 input)."""
+    band = np.asarray(img)[r0:r1 + 1]
+    if band.ndim == 3:
+        return band.astype(np.float32) @ _GREY
+    return band.astype(np.float32)
+
+
+def _slide(camera: StereoCamera, loc: np.ndarray, z_new: np.ndarray) -> np.ndarray:
+    """Move bottom centres along their left-image viewing rays to reference depth ``z_new``."""
+    uv = camera.project_left(loc)
+    return camera.backproject_left(uv[:, 0], uv[:, 1], z_new)
+
+
+def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels):
+    """Integer pixel grids (K, M) u, v and validity over the lower half of each left box,
+    between the boundary keypoints' columns, at most ``max_pixels`` per object."""
+    uvb = camera.project_left(bottom_vertices(dims, loc, ry))                  # (K, 4, 2)
+    c1 = np.maximum(np.maximum(uvb[..., 0].min(axis=1), box[:, 0]), 0.0)
+    c2 = np.minimum(np.minimum(uvb[..., 0].max(axis=1), box[:, 2]), camera.width - 2.0)
+    r1 = np.maximum(0.5 * (box[:, 1] + box[:, 3]), 0.0)
+    r2 = np.minimum(box[:, 3], camera.height - 1.0)
+    u0, u1 = np.ceil(c1), np.floor(c2)
+    v0, v1 = np.ceil(r1), np.floor(r2)
+    nu = np.maximum(u1 - u0 + 1, 0)
+    nv = np.maximum(v1 - v0 + 1, 0)
+    stride = np.maximum(np.ceil(np.sqrt(nu * nv / max_pixels)), 1.0)
+    ku = np.ceil(nu / stride).astype(np.int64)
+    kv = np.ceil(nv / stride).astype(np.int64)
+    M = max(int((ku * kv).max()), 1)
+    K = len(loc)
+    us = np.zeros((K, M))
+    vs = np.zeros((K, M))
+    valid = np.zeros((K, M), dtype=bool)
+    for k in range(K):
+        cnt = ku[k] * kv[k]
+        if cnt == 0:
+            continue
+        gu = u0[k] + stride[k] * np.arange(ku[k])
+        gv = v0[k] + stride[k] * np.arange(kv[k])
+        us[k, :cnt] = np.tile(gu, kv[k])
+        vs[k, :cnt] = np.repeat(gv, ku[k])
+        valid[k, :cnt] = True
+    return us, vs, valid
+
+
+def _depth_offsets(camera: StereoCamera, dims, loc, ry, A, B, valid):
+    """Per pixel (K, M): offset dz = Z_surface - z of the ray's entry into the two visible
+    vertical faces (those at the vertex nearest the camera), and whether the ray hits them."""
+    k = perspective_keypoint_index_from_ry(ry, loc)
+    c, s = np.cos(ry)[:, None], np.sin(ry)[:, None]
+    h, w, l = dims[:, 0:1], dims[:, 1:2], dims[:, 2:3]
+    # Object-frame coordinates of the ray point at depth Z: o(Z) = R^T (A + B Z - loc).
+    ax, ay, az = A[..., 0] - loc[:, 0:1], A[..., 1] - loc[:, 1:2], A[..., 2] - loc[:, 2:3]
+    bx, by, bz = B[..., 0], B[..., 1], B[..., 2]
+    oxa, oxb = c * ax - s * az, c * bx - s * bz          # object x = c*X - s*Z
+    oza, ozb = s * ax + c * az, s * bx + c * bz          # object z = s*X + c*Z
+    fx_ = (_SX[k] * 0.5)[:, None] * l                    # the visible front/rear face plane
+    fz_ = (_SZ[k] * 0.5)[:, None] * w                    # the visible side face plane
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z1 = (fx_ - oxa) / oxb
+        z2 = (fz_ - oza) / ozb
+    # Only faces turned towards the camera can be entered (the slab rule needs front faces):
+    # with the camera centre C in the object frame, face x = fx_ faces it iff SX*Cx > l/2.
+    P = camera.P_left
+    C = -np.linalg.solve(P[:, :3], P[:, 3])
+    cxo = c[:, 0] * (C[0] - loc[:, 0]) - s[:, 0] * (C[2] - loc[:, 2])
+    czo = s[:, 0] * (C[0] - loc[:, 0]) + c[:, 0] * (C[2] - loc[:, 2])
+    front_x = (_SX[k] * cxo > 0.5 * l[:, 0])[:, None]
+    front_z = (_SZ[k] * czo > 0.5 * w[:, 0])[:, None]
+    z1 = np.where(np.isfinite(z1) & front_x, z1, -np.inf)
+    z2 = np.where(np.isfinite(z2) & front_z, z2, -np.inf)
+    Z = np.maximum(z1, z2)
+    ox, oy, oz = oxa + oxb * Z, ay + by * Z, oza + ozb * Z
+    tol = 1e-6
+    hit = valid & np.isfinite(Z) & (Z > 0.5) & (np.abs(ox) <= 0.5 * l + tol) & (np.abs(oz) <= 0.5 * w + tol) \
+        & (oy <= tol) & (oy >= -h - tol)
+    dz = np.where(hit, Z - loc[:, 2:3], 0.0)
+    return dz, hit
+
+
+def _costs(zh, dz, hit, lv, h0, h1, gr, row0, W, cost, min_pixels):
+    """Matching cost (K, H) of depth hypotheses ``zh`` (K, H) and the pixel count (K,)."""
+    # Keep only columns some object uses (pixels hit first per object), in float32: the
+    # (objects x hypotheses x pixels) arrays are the bulk of the work.
+    order = np.argsort(~hit, axis=1, kind="stable")
+    m = max(int(hit.sum(axis=1).max()), 1)
+    order = order[:, :m]
+    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
+    hit, dz, lv = take(hit), take(dz).astype(np.float32), take(lv)
+    hx0, hy0, hz0 = (take(h0[..., i]).astype(np.float32) for i in range(3))
+    hx1, hy1, hz1 = (take(h1[..., i]).astype(np.float32) for i in range(3))
+    Z = zh.astype(np.float32)[:, :, None] + dz[:, None, :]                     # (K, H, M)
+    ur = (hx0[:, None] + hx1[:, None] * Z) / (hz0[:, None] + hz1[:, None] * Z)
+    # The row barely depends on the hypothesis (rectified pair): evaluated once per pixel.
+    z_mid = zh[:, zh.shape[1] // 2][:, None].astype(np.float32) + dz
+    vr = (hy0 + hy1 * z_mid) / (hz0 + hz1 * z_mid) - row0                     # (K, M)
+    nrows = gr.shape[0]
+    ok_v = hit & (vr >= 0) & (vr <= nrows - 1.0001)
+    r0 = np.clip(np.floor(vr), 0, nrows - 2).astype(np.int64)
+    wv = np.clip(vr - r0, 0.0, 1.0)[:, None, :]
+    inside = (ur >= 0) & (ur <= W - 1.0001) & ok_v[:, None, :]
+    u0 = np.clip(np.floor(ur), 0, W - 2)
+    wu = ur - u0
+    flat = gr.reshape(-1)
+    base = (r0 * W)[:, None, :] + u0.astype(np.int64)
+    g00 = flat[base]
+    g01 = flat[base + 1]
+    top = g00 + wu * (g01 - g00)
+    g10 = flat[base + W]
+    g11 = flat[base + (W + 1)]
+    rv = top + wv * (g10 + wu * (g11 - g10) - top)                                # (K, H, M)
+    fin = inside.astype(np.float32)
+    cnt = fin.sum(axis=2)
+    lvb = lv[:, None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if cost == "sad":
+            c = (np.abs(rv - lvb) * fin).sum(axis=2) / cnt
+        else:
+            lm = (lvb * fin).sum(axis=2) / cnt
+            rm = (rv * fin).sum(axis=2) / cnt
+            a = (lvb - lm[..., None]) * fin
+            bb = (rv - rm[..., None]) * fin
+            ncc = (a * bb).sum(axis=2) / np.sqrt((a * a).sum(axis=2) * (bb * bb).sum(axis=2))
+            c = 1.0 - ncc
+    c = np.where((cnt >= min_pixels) & np.isfinite(c), c, np.inf).astype(np.float64)
+    return c, hit.sum(axis=1)

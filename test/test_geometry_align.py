@@ -1,0 +1,183 @@
+"""Dense alignment on rendered textured stereo pairs: depth recovery from 1-3 m errors, NCC,
+re-solve with measurements, occluded objects left untouched."""
+
+import numpy as np
+import pytest
+
+from sc_ros.geometry.align import _slide, align_boxes
+from sc_ros.geometry.box3d import (
+    bottom_vertices,
+    box2d_from_corners,
+    corners,
+    ry_to_alpha,
+    wrap_angle,
+)
+from sc_ros.geometry.camera import kitti_like_camera
+from sc_ros.geometry.keypoints import perspective_keypoint_index
+
+CAM = kitti_like_camera()
+CAR = (1.53, 1.63, 3.88)
+
+
+def _noise(p, table, cell):
+    """Trilinear value noise at points (K, 3) in metres; ``table`` (T, T, T) values in [0, 1]."""
+    T = table.shape[0]
+    g = p / cell
+    i0 = np.floor(g).astype(np.int64)
+    f = g - i0
+    out = np.zeros(len(p))
+    for dx in (0, 1):
+        wx = f[:, 0] if dx else 1 - f[:, 0]
+        for dy in (0, 1):
+            wy = f[:, 1] if dy else 1 - f[:, 1]
+            for dz in (0, 1):
+                wz = f[:, 2] if dz else 1 - f[:, 2]
+                out += wx * wy * wz * table[(i0[:, 0] + dx) % T, (i0[:, 1] + dy) % T, (i0[:, 2] + dz) % T]
+    return out
+
+
+def render(camera, side, dims, locs, rys, seed=0, ground_y=1.65, cell=0.12, noise=1.0):
+    """A small ray caster: boxes with a value-noise texture fixed to the object, on a textured
+    ground plane before a textured wall at z = 150 m, seen by the ``side`` camera (its full P).
+    One ray per pixel centre, plus Gaussian sensor noise; RGB uint8."""
+    rng = np.random.default_rng(seed)
+    table = rng.random((64, 64, 64))
+    P = camera.P(side)
+    Minv = np.linalg.inv(P[:, :3])
+    C = -Minv @ P[:, 3]
+    H, W = camera.height, camera.width
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    uu, vv = u.ravel(), v.ravel()
+    d = np.stack([uu, vv, np.ones(uu.size)], axis=-1) @ Minv.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tg = (ground_y - C[1]) / d[:, 1]
+    tg = np.where(tg > 0, tg, np.inf)
+    tw = (150.0 - C[2]) / d[:, 2]
+    t_best = np.minimum(tg, tw)
+    what = np.where(tg < tw, -1, -2)
+    objp = np.zeros((len(d), 3))
+    for k in range(len(locs)):
+        uvk = camera.project(corners(dims[k:k + 1], locs[k:k + 1], rys[k:k + 1]), side)[0]
+        sel = np.where((uu >= uvk[:, 0].min() - 1) & (uu <= uvk[:, 0].max() + 1) &
+                       (vv >= uvk[:, 1].min() - 1) & (vv <= uvk[:, 1].max() + 1))[0]
+        h, w, l = dims[k]
+        c, s = np.cos(rys[k]), np.sin(rys[k])
+        Rt = np.array([[c, 0, -s], [0, 1, 0], [s, 0, c]])   # reference -> object frame
+        co = Rt @ (C - locs[k])
+        do = d[sel] @ Rt.T
+        lo, hi = np.array([-l / 2, -h, -w / 2]), np.array([l / 2, 0, w / 2])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (lo - co) / do, (hi - co) / do
+        tn = np.max(np.minimum(t1, t2), axis=-1)
+        tf = np.min(np.maximum(t1, t2), axis=-1)
+        m = (tn <= tf) & (tn > 0) & (tn < t_best[sel])
+        ms = sel[m]
+        t_best[ms] = tn[m]
+        what[ms] = k
+        objp[ms] = co + tn[m, None] * do[m] + 7.3 * (k + 1)
+    val = np.zeros(len(d))
+    g = what == -1
+    val[g] = 60 + 120 * _noise((C + t_best[g, None] * d[g]) * [1, 0, 1], table, 0.3)
+    wm = what == -2
+    val[wm] = 40 + 100 * _noise((C + t_best[wm, None] * d[wm]) * [1, 1, 0], table, 0.5)
+    b = what >= 0
+    val[b] = 30 + 200 * _noise(objp[b], table, cell)
+    img = val.reshape(H, W) + rng.normal(0, noise, (H, W))
+    return np.repeat(np.clip(np.rint(img), 0, 255).astype(np.uint8)[..., None], 3, axis=-1)
+
+
+def _measurements(dims, loc, ry):
+    c = corners(dims, loc, ry)
+    bl = box2d_from_corners(CAM.project_left(c), CAM.width, CAM.height)
+    br = box2d_from_corners(CAM.project_right(c), CAM.width, CAM.height)
+    kp = perspective_keypoint_index(ry_to_alpha(ry, loc[:, 0], loc[:, 2]))
+    up = CAM.project_left(bottom_vertices(dims, loc, ry))[np.arange(len(ry)), kp, 0]
+    return bl, br, up
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    """Four scenes of three cars each, 10..40 m, in separate image columns (no occlusion), with
+    initial depths 1-3 m off along the viewing rays (the way stereo depth errs)."""
+    rng = np.random.default_rng(7)
+    out = []
+    z_all = rng.permutation(np.linspace(10, 40, 12))
+    for s in range(4):
+        z = z_all[3 * s:3 * s + 3]
+        ucol = np.array([230.0, 620.0, 1010.0]) + rng.uniform(-30, 30, 3)
+        x = (ucol - CAM.cx) * z / CAM.fx
+        loc = np.stack([x, rng.uniform(1.55, 1.75, 3), z], axis=-1)
+        ry = rng.uniform(-np.pi, np.pi, 3)
+        dims = np.tile(CAR, (3, 1))
+        left = render(CAM, "left", dims, loc, ry, seed=s)
+        right = render(CAM, "right", dims, loc, ry, seed=s)
+        err = rng.uniform(1.0, 3.0, 3) * rng.choice([-1.0, 1.0], 3)
+        out.append((left, right, dims, loc, ry, _slide(CAM, loc, z + err)))
+    return out
+
+
+@pytest.mark.parametrize("cost", ["sad", "ncc"])
+def test_alignment_recovers_depth(scenes, cost):
+    before, after, x_err = [], [], []
+    for left, right, dims, loc, ry, loc0 in scenes:
+        res = align_boxes(CAM, left, right, dims, loc0, ry, cost=cost)
+        assert not res.occluded.any() and res.refined.all()
+        assert np.all(res.n_pixels >= 50)
+        before += list(np.abs(loc0[:, 2] - loc[:, 2]))
+        after += list(np.abs(res.location[:, 2] - loc[:, 2]))
+        x_err += list(np.abs(res.location[:, 0] - loc[:, 0]))
+        np.testing.assert_allclose(res.depth_shift, res.location[:, 2] - loc0[:, 2])
+    assert min(before) >= 1.0
+    assert np.median(after) < 0.1, after
+    assert np.percentile(after, 90) < 0.3, after
+    assert np.median(x_err) < 0.05
+
+
+def test_alignment_then_resolve_with_measurements(scenes):
+    errs, th = [], []
+    for left, right, dims, loc, ry, loc0 in scenes[:2]:
+        bl, br, up = _measurements(dims, loc, ry)
+        res = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, box_right=br, u_p=up)
+        assert res.refined.all()
+        errs += list(np.linalg.norm(res.location - loc, axis=1))
+        th += list(np.abs(wrap_angle(res.rotation_y - ry)))
+    assert np.median(errs) < 0.1 and np.median(th) < 0.02
+
+
+def test_occluded_objects_left_untouched():
+    # A car straight behind a nearer, wider-looking one (its columns covered at both ends),
+    # plus a free-standing car.
+    rng = np.random.default_rng(11)
+    loc = np.array([[0.0, 1.65, 9.0], [0.2, 1.65, 24.0], [8.0, 1.65, 20.0]])
+    ry = np.array([0.0, np.pi / 2, 0.4])
+    dims = np.tile(CAR, (3, 1))
+    left = render(CAM, "left", dims, loc, ry, seed=5)
+    right = render(CAM, "right", dims, loc, ry, seed=5)
+    loc0 = _slide(CAM, loc, loc[:, 2] + rng.uniform(1.5, 2.5, 3))
+    res = align_boxes(CAM, left, right, dims, loc0, ry, screen=True)
+    assert res.occluded.tolist() == [False, True, False]
+    np.testing.assert_array_equal(res.location[1], loc0[1])
+    assert res.rotation_y[1] == ry[1] and not res.refined[1] and res.depth_shift[1] == 0.0
+    assert res.refined[0] and res.refined[2]
+    assert np.all(np.abs(res.location[[0, 2], 2] - loc[[0, 2], 2]) < 0.2)
+    # Without screening the hidden car is "aligned" too (against its occluder's pixels).
+    res2 = align_boxes(CAM, left, right, dims, loc0, ry, screen=False)
+    assert res2.refined[1] and not res2.occluded.any()
+    # Precomputed flags are honoured.
+    res3 = align_boxes(CAM, left, right, dims, loc0, ry, occluded=np.array([True, False, False]))
+    np.testing.assert_array_equal(res3.location[0], loc0[0])
+
+
+def test_bad_input():
+    img = np.zeros((CAM.height, CAM.width, 3), np.uint8)
+    loc = np.array([[0.0, 1.65, 20.0]])
+    with pytest.raises(ValueError, match="right image"):
+        align_boxes(CAM, img, img[:100], np.array([CAR]), loc, np.zeros(1))
+    with pytest.raises(ValueError, match="cost"):
+        align_boxes(CAM, img, img, np.array([CAR]), loc, np.zeros(1), cost="ssd")
+    # Behind the camera / NaN: returned unchanged, never NaN.
+    locs = np.array([[0.0, 1.65, -5.0], [np.nan, 1.0, 10.0]])
+    res = align_boxes(CAM, img, img, np.array([CAR, CAR]), locs, np.zeros(2))
+    assert not res.refined.any()
+    empty = align_boxes(CAM, img, img, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+    assert empty.location.shape == (0, 3)
