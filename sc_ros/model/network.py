@@ -57,6 +57,16 @@ def build_backbone(name: str) -> nn.Module:
     raise ValueError(f"backbone: unknown {name!r}")
 
 
+def _check_inputs(left: torch.Tensor, right: torch.Tensor) -> None:
+    if left.shape != right.shape:
+        raise ValueError(f"left and right inputs differ in shape: {tuple(left.shape)} vs {tuple(right.shape)}")
+    if left.dim() != 4 or left.shape[1] != 3:
+        raise ValueError(f"inputs must be (B, 3, H, W), got {tuple(left.shape)}")
+    h, w = left.shape[-2:]
+    if h % 32 or w % 32:
+        raise ValueError(f"input size {w}x{h} must be a multiple of 32 in both directions")
+
+
 class StereoCenterNet(nn.Module):
     """The whole network; see the module docstring for the forward contract."""
 
@@ -74,13 +84,8 @@ class StereoCenterNet(nn.Module):
 
     def features(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         """The fused stereo feature map (B, C, H/4, W/4)."""
-        if left.shape != right.shape:
-            raise ValueError(f"left and right inputs differ in shape: {tuple(left.shape)} vs {tuple(right.shape)}")
-        if left.dim() != 4 or left.shape[1] != 3:
-            raise ValueError(f"inputs must be (B, 3, H, W), got {tuple(left.shape)}")
-        h, w = left.shape[-2:]
-        if h % 32 or w % 32:
-            raise ValueError(f"input size {w}x{h} must be a multiple of 32 in both directions")
+        if not torch.jit.is_tracing():  # shape checks would be baked into an exported graph
+            _check_inputs(left, right)
         b = left.shape[0]
         x = torch.cat([left, right], dim=0)
         x = (x - self.mean.to(x.dtype)) / self.std.to(x.dtype)
