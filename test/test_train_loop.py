@@ -154,3 +154,20 @@ def test_config_errors(tmp_path):
     assert cfg["train"]["batch_size"] == 3 and cfg["model"]["kernel"] == "radius"
     with pytest.raises(train.ConfigError, match="expected section.key=value"):
         train.load_config(None, ["oops"])
+
+
+def test_shipped_configs_load():
+    from pathlib import Path
+
+    from sc_ros.model.config import ModelConfig
+
+    files = sorted((Path(__file__).resolve().parents[1] / "config" / "train").glob("*.yaml"))
+    assert {f.stem for f in files} >= {"r18_cpu_small", "r18_paper", "dla34_paper"}
+    for f in files:
+        cfg = train.load_config(str(f))
+        mc = ModelConfig(**cfg["model"])
+        assert mc.input_width % 32 == 0
+    paper = train.load_config(str(files[0].parent / "dla34_paper.yaml"))
+    assert paper["model"]["backbone"] == "dla34" and paper["train"]["batch_size"] == 8
+    r18 = train.load_config(str(files[0].parent / "r18_paper.yaml"))
+    assert r18["train"]["batch_size"] == 16 and r18["train"]["lr"] == 1.5e-4
