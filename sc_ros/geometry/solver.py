@@ -129,14 +129,21 @@ def _initial_guess(camera: StereoCamera, m: np.ndarray, mask: np.ndarray, dims: 
     u_c = np.where(has_u, u_left, np.where(mask[:, 4] | mask[:, 5], u_right, m[:, 6]))
     v_c = np.where(mask[:, 1] & mask[:, 3], 0.5 * (m[:, 1] + m[:, 3]),
                    np.where(mask[:, 3], m[:, 3], np.where(mask[:, 1], m[:, 1], camera.cy)))
-    z_disp = camera.depth_from_disparity(np.where(npair > 0, d, 0.0), u_c, v_c)
+    # Depth from disparity through the exact P matrices (as StereoCamera.depth_from_disparity):
+    # the point A + B z on the left pixel's ray projects to column u - d on the right.
+    A, B = camera._ray_affine(u_c, v_c)
+    Pr = camera.P_right
+    ur = u_c - d
+    c0 = A @ Pr[0, :3] + Pr[0, 3] - ur * (A @ Pr[2, :3] + Pr[2, 3])
+    c1 = B @ Pr[0, :3] - ur * (B @ Pr[2, :3])
     height_px = m[:, 3] - m[:, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
+        z_disp = np.where((npair > 0) & (d > 0), -c0 / c1, np.inf)
         z_size = np.where(mask[:, 1] & mask[:, 3] & (height_px > 0), camera.fy * dims[:, 0] / height_px, np.inf)
     z0 = np.where(npair > 0, z_disp, z_size)
-    ok = np.isfinite(z0) & (z0 > _MIN_DEPTH) & (npair > 0) | (np.isfinite(z_size) & (npair == 0))
+    ok = np.isfinite(z0) & (z0 > _MIN_DEPTH)
     z0 = np.where(ok, z0, 10.0)
-    X = camera.backproject_left(u_c, v_c, z0)
+    X = A + B * z0[:, None]
     ok &= np.all(np.isfinite(X), axis=1)
     X = np.where(np.isfinite(X), X, 0.0)
     p0 = np.stack([X[:, 0], X[:, 1] + 0.5 * dims[:, 0], z0, alpha_to_ry(alpha, X[:, 0], z0)], axis=1)
@@ -150,6 +157,12 @@ _COORD = np.array([0, 1, 0, 1, 2, 2, 0, 0, 0, 0, 0, 1, 1, 1, 1, 0, 1, 0, 1, 2, 2
 _NUM = np.array([0, 1, 3])[_COORD]
 _DEN = np.array([2, 2, 5])[_COORD]
 _U_ROW = np.array([True, False, True, False, True, True])
+_VAL_NUM = np.array([0, 1, 3])
+_VAL_DEN = np.array([2, 2, 5])
+# Rows taking the smallest / largest corner of a coordinate, and their runner-ups.
+_LO_ROWS, _LO_COORD = np.array([0, 1, 4]), np.array([0, 1, 2])
+_HI_ROWS, _HI_COORD = np.array([2, 3, 5]), np.array([0, 1, 2])
+_ALT_LO_ROWS, _ALT_HI_ROWS = _LO_ROWS + 15, _HI_ROWS + 15
 _MIN_DEPTH = 0.1  # metres; a step putting a corner closer than this to a camera is rejected
 
 
@@ -166,18 +179,25 @@ class _Model:
         self.num = PP[_NUM, :3]                             # (21, 3)
         self.den = PP[_DEN, :3]
         n = len(dims)
-        self.fixed = np.concatenate([np.asarray(keypoint_index, np.int64).reshape(n, 1),
-                                     np.tile(np.arange(4), (n, 2))], axis=1)   # rows 6..14
+        self.corner = np.zeros((n, 21), dtype=np.int64)
+        self.corner[:, 6] = np.asarray(keypoint_index, np.int64).reshape(n)
+        self.corner[:, 7:11] = np.arange(4)
+        self.corner[:, 11:15] = np.arange(4)
+        self.base48 = (np.arange(n) * 48)[:, None]
+        self.base8 = (np.arange(n) * 8)[:, None]
 
     def evaluate(self, p: np.ndarray):
         """(pred (N, 21), J (N, 21, 4), min corner depth (N,), corner group of rows 0..5 (N, 6))."""
+        n = len(p)
         c, s = np.cos(p[:, 3:4]), np.sin(p[:, 3:4])
+        X = np.empty((n, 8, 3))
         rx = self.ox * c + self.oz * s                     # rotated corner offsets (N, 8)
         rz = self.oz * c - self.ox * s
-        X = np.stack((rx + p[:, 0:1], self.oy + p[:, 1:2], rz + p[:, 2:3]), axis=-1)  # (N, 8, 3)
+        X[..., 0] = rx + p[:, 0:1]
+        X[..., 1] = self.oy + p[:, 1:2]
+        X[..., 2] = rz + p[:, 2:3]
         H = X @ self.PT + self.pt                           # (N, 8, 6): left u v w, right u v w
-        wl, wr = H[..., 2], H[..., 5]
-        vals = np.stack((H[..., 0] / wl, H[..., 1] / wl, H[..., 3] / wr), axis=-1)   # (N, 8, 3)
+        vals = H[..., _VAL_NUM] / H[..., _VAL_DEN]          # (N, 8, 3): left u, left v, right u
         # Which corner gives each box edge: chosen by projecting at this estimate (Stereo R-CNN).
         # The runner-up is the next corner, skipping the extreme's vertical twin for columns
         # (corners k and k+4 share a column).
@@ -186,20 +206,22 @@ class _Model:
         alt_lo = np.where(order[:, 1] % 4 == lo % 4, order[:, 2], order[:, 1])
         alt_hi = np.where(order[:, 6] % 4 == hi % 4, order[:, 5], order[:, 6])
         alt_lo[:, 1], alt_hi[:, 1] = order[:, 1, 1], order[:, 6, 1]
-        corner = np.concatenate([lo[:, 0:1], lo[:, 1:2], hi[:, 0:1], hi[:, 1:2], lo[:, 2:3], hi[:, 2:3],
-                                 self.fixed, alt_lo[:, 0:1], alt_lo[:, 1:2], alt_hi[:, 0:1], alt_hi[:, 1:2],
-                                 alt_lo[:, 2:3], alt_hi[:, 2:3]], axis=1)                 # (N, 21)
-        Hf = H.reshape(len(p), 48)
-        c6 = corner * 6
-        num = np.take_along_axis(Hf, c6 + _NUM, axis=1)
-        den = np.take_along_axis(Hf, c6 + _DEN, axis=1)
-        pred = num / den
+        corner = self.corner
+        corner[:, _LO_ROWS] = lo[:, _LO_COORD]
+        corner[:, _HI_ROWS] = hi[:, _HI_COORD]
+        corner[:, _ALT_LO_ROWS] = alt_lo[:, _LO_COORD]
+        corner[:, _ALT_HI_ROWS] = alt_hi[:, _HI_COORD]
+        flat = corner * 6 + self.base48                     # into H as (N * 48,)
+        Hf = H.reshape(-1)
+        den = Hf.take(flat + _DEN)
+        pred = Hf.take(flat + _NUM) / den
         # d(num/den)/dX = (P_num - pred P_den) / den ; dX/dtheta = (rz, 0, -rx).
-        JX = (self.num - pred[..., None] * self.den) / den[..., None]      # (N, 21, 3)
-        Jt = JX[..., 0] * np.take_along_axis(rz, corner, axis=1) - JX[..., 2] * np.take_along_axis(rx, corner, axis=1)
-        J = np.concatenate([JX, Jt[..., None]], axis=-1)    # (N, 21, 4)
+        J = np.empty((n, 21, 4))
+        J[..., :3] = (self.num - pred[..., None] * self.den) / den[..., None]
+        fc = corner + self.base8
+        J[..., 3] = J[..., 0] * rz.take(fc) - J[..., 2] * rx.take(fc)
         group = np.where(_U_ROW, corner[:, :6] % 4, corner[:, :6])
-        depth = np.minimum(wl.min(axis=1), wr.min(axis=1))
+        depth = H[..., _VAL_DEN[::2]].min(axis=(1, 2))
         return pred, J, depth, group
 
 
@@ -256,7 +278,7 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     eye = np.eye(4)
     # A stationary point is a solution only if the normal matrix there is not singular.
     Jw = np.where(w[..., None] & free[:, None, :], J[:, :N_ROWS], 0.0)
-    A = np.einsum("nki,nkj->nij", Jw, Jw) + (~free)[:, :, None] * eye
+    A = Jw.transpose(0, 2, 1) @ Jw + (~free)[:, :, None] * eye
     ev = np.linalg.eigvalsh(A)
     well = ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300)
     valid = active & well & np.all(np.isfinite(p), axis=1) & np.isfinite(cost)
@@ -287,14 +309,15 @@ def _gauss_newton(model: _Model, p: np.ndarray, m: np.ndarray, w: np.ndarray, fr
     piece, kept (and iterated on) if it lowers the cost.
     """
     n = len(p)
-    eye = np.eye(4)
     ar = np.arange(n)
-    w6 = w[:, :6]
-    fixed_eye = (~free)[:, :, None] * eye
     d4 = np.arange(4)
+    w6 = w[:, :6]
+    wfl = w.astype(np.float64)
+    wjac = (w[..., None] & free[:, None, :]).astype(np.float64)       # (N, 15, 4)
+    pinned = (~free).astype(np.float64)                               # fixed unknowns: unit diagonal
 
     def cost_of(pred, depth):
-        r = np.where(w, pred[:, :N_ROWS] - m, 0.0)
+        r = (pred[:, :N_ROWS] - m) * wfl
         return r, np.where(depth > _MIN_DEPTH, (r * r).sum(axis=1), np.inf)
 
     pred, J, depth, _ = model.evaluate(p)
@@ -306,53 +329,50 @@ def _gauss_newton(model: _Model, p: np.ndarray, m: np.ndarray, w: np.ndarray, fr
     iters = np.zeros(n, dtype=np.int64)
     tried = np.zeros((n, 6), dtype=bool)          # edges whose runner-up piece was tried
     flip = np.full(n, -1)                          # edge to try with its runner-up piece now
-    wf = (w[..., None] & free[:, None, :])
+    flipping = np.zeros(n, dtype=bool)
     for _ in range(max_iterations):
         if done.all():
             break
         live = ~done
-        flipping = flip >= 0
-        Js = J[:, :N_ROWS]
-        rs = r
+        Js, rs = J[:, :N_ROWS], r
         if flipping.any():
             fi = ar[flipping]
-            Js = Js.copy()
-            rs = r.copy()
+            Js, rs = Js.copy(), r.copy()
             Js[fi, flip[fi]] = J[fi, N_ROWS + flip[fi]]
-            rs[fi, flip[fi]] = pred[fi, N_ROWS + flip[fi]] - m[fi, flip[fi]]
-        Jw = np.where(wf & live[:, None, None], Js, 0.0)
+            rs[fi, flip[fi]] = (pred[fi, N_ROWS + flip[fi]] - m[fi, flip[fi]]) * wfl[fi, flip[fi]]
+        Jw = Js * wjac
         Jt = Jw.transpose(0, 2, 1)
         A = Jt @ Jw
-        g = (Jt @ rs[..., None])[..., 0]
+        g = Jt @ rs[..., None]
         diag = A[:, d4, d4]
-        damp = lam[:, None] * diag + 1e-12 * (1.0 + diag)
-        A += damp[:, :, None] * eye + fixed_eye + done[:, None, None] * eye
-        step = np.linalg.solve(A, -g[..., None])[..., 0]
-        step[~free | done[:, None]] = 0.0
+        A[:, d4, d4] = diag * (1.0 + 1e-12 + lam[:, None]) + 1e-12 + pinned + done[:, None]
+        step = np.linalg.solve(A, -g)[..., 0] * (live[:, None] & free)
         pred_n, J_n, depth_n, _ = model.evaluate(p + step)
         r_n, cost_n = cost_of(pred_n, depth_n)
         # Rounding-level increases count as no change, so converged steps are not rejected.
         accept = live & (cost_n <= cost * (1.0 + 1e-12) + 1e-30)
         improved = accept & (cost_n < cost * (1.0 - ftol))
         accept &= ~flipping | improved                # a runner-up step is kept only if it helps
-        small = (np.abs(step).max(axis=1) < step_tol) & (lam == 0)
         if accept.any():
             ia = ar[accept]
             p[ia] += step[ia]
             pred[ia], J[ia], r[ia], cost[ia] = pred_n[ia], J_n[ia], r_n[ia], cost_n[ia]
         iters += live
-        lam = np.where(accept, np.where(lam > 1e-7, lam / 10.0, 0.0),
+        at_min = live & ((accept & (~improved | ((lam == 0) & (np.abs(step).max(axis=1) < step_tol))))
+                         | (cost < 1e-20) | (lam > 1e6) | (flipping & ~accept))
+        lam = np.where(accept, np.where(lam > 1e-7, lam * 0.1, 0.0),
                        np.where(flipping, lam, np.maximum(lam * 10.0, 1e-4)))
-        at_min = live & ((accept & (small | ~improved)) | (cost < 1e-24) | (lam > 1e6) | (flipping & ~accept))
-        # Before stopping, try the runner-up piece of the most nearly tied edge not tried yet.
-        gap = np.where(w6 & ~tried, np.abs(pred[:, :6] - pred[:, N_ROWS:]), np.inf)
-        best = np.argmin(gap, axis=1)
-        try_flip = at_min & (cost > 1e-24) & (gap[ar, best] < tie_px)
-        flip = np.where(try_flip, best, -1)
-        tried[ar[try_flip], best[try_flip]] = True
-        lam[try_flip] = 0.0
-        newly = at_min & ~try_flip
-        converged |= newly
-        done |= newly
+        flipping = np.zeros(n, dtype=bool)
+        if at_min.any():
+            # Before stopping, try the runner-up piece of the most nearly tied edge not tried yet.
+            gap = np.where(w6 & ~tried, np.abs(pred[:, :6] - pred[:, N_ROWS:]), np.inf)
+            best = np.argmin(gap, axis=1)
+            flipping = at_min & (cost > 1e-20) & (gap[ar, best] < tie_px)
+            flip = np.where(flipping, best, -1)
+            tried[ar[flipping], best[flipping]] = True
+            lam[flipping] = 0.0
+            newly = at_min & ~flipping
+            converged |= newly
+            done |= newly
     cost = np.where(active, cost, np.inf)
     return p, cost, J, converged, iters
