@@ -129,7 +129,15 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     t = np.minimum(np.arange(H)[None, :], hc[:, None] - 1) / (hc[:, None] - 1)   # (K, H) in [0, 1]
     q = 1.0 / zmax[:, None] + t * (1.0 / zmin[:, None] - 1.0 / zmax[:, None])   # inverse depth
     dz, hit = _depth_offsets(camera, d, L, P, A, B, valid)
-    c_coarse, npx = _costs(1.0 / q, dz, hit, lv, h0, h1, gr, rows_lo, W, cost, min_pixels)
+    # Objects with few coarse hypotheses (far ones) are costed apart from the near ones, so
+    # they do not pay for the padding to the largest count.
+    c_coarse = np.full(q.shape, np.inf)
+    npx = np.zeros(len(idx), dtype=np.int64)
+    for sel in (hc <= 8, hc > 8):
+        if sel.any():
+            hs = int(hc[sel].max())
+            c_coarse[sel, :hs], npx[sel] = _costs(1.0 / q[sel, :hs], dz[sel], hit[sel], lv[sel], h0[sel], h1[sel],
+                                                  gr, rows_lo, W, cost, min_pixels)
     b = np.argmin(c_coarse, axis=1)
     kk = np.arange(len(idx))
     dq = (1.0 / zmin - 1.0 / zmax) / (hc - 1)            # coarse spacing in inverse depth
