@@ -241,6 +241,11 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     ``vertices`` (N, 4, 2) optional bottom vertices 0..3 with ``vertex_mask`` (N, 4);
     ``fixed_z`` (N,) solve only x, y, theta with z held (used after dense alignment);
     ``init_location`` (N, 3) / ``init_rotation_y`` (N,) override the initial guess.
+    Iteration: at most ``max_iterations``; stops on an undamped step below ``step_tol``
+    (metres / radians), a relative cost decrease below ``ftol``, or no descent left; edges whose
+    runner-up corner is within ``tie_px`` pixels get one try of the other corner (see
+    ``_gauss_newton``). ``border_margin``: pixels from the border within which an edge counts
+    as truncated.
     """
     bl = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     n = bl.shape[0]
