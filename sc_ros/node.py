@@ -155,7 +155,9 @@ class StereoCenterNetCore:
         self.log.info(f"model loaded: classes {', '.join(self.detector.class_names)}")
 
     def free_model(self) -> None:
-        self.detector = None
+        if self.detector is not None:
+            self.detector = None
+            self.log.info("model freed")
 
     # ---- start / stop -----------------------------------------------------------------
     def start(self) -> None:

@@ -1,0 +1,29 @@
+"""The real node with the real StereoDetector, which also raises inside ``detect`` for frames
+whose left image carries the marker pixel (test/node_harness.MARKER)."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from node_harness import MARKER  # noqa: E402
+
+from sc_ros.node import StereoCenterNetNode, _spin  # noqa: E402
+from sc_ros.pipeline import StereoDetector  # noqa: E402
+
+
+class FaultInjectingDetector(StereoDetector):
+    def detect(self, left, right, camera):
+        if tuple(int(v) for v in left[0, 0]) == MARKER:
+            raise RuntimeError("injected fault inside the pipeline")
+        return super().detect(left, right, camera)
+
+
+def factory(p):
+    keys = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment", "align_search_range",
+            "align_search_step")
+    return FaultInjectingDetector(p["model_path"], device=p["device"], **{k: p[k] for k in keys})
+
+
+if __name__ == "__main__":
+    sys.exit(_spin(lambda: StereoCenterNetNode(detector_factory=factory), sys.argv))
