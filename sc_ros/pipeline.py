@@ -201,7 +201,7 @@ class StereoDetector:
                           init_location=init)
         loc, ry = sol.location, sol.rotation_y
         tb = time.perf_counter()
-        good = np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
+        good = sol.valid & np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
         occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)
         tc = time.perf_counter()
         refined = np.zeros(n, bool)

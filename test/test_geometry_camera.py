@@ -1,6 +1,5 @@
 """StereoCamera: KITTI calib I/O, projection with full P matrices, disparity/depth, image transforms."""
 
-import types
 
 import numpy as np
 import pytest
@@ -118,17 +117,6 @@ def test_from_kitti_calib_uses_p2_p3(calib_file):
     np.testing.assert_array_equal(cam.P_right, KITTI_P3)
     assert cam.baseline == pytest.approx((44.85728 + 339.5242) / 721.5377)
     assert cam.size == (1242, 375)
-
-
-def test_from_camera_info_pair():
-    fx, B = 700.0, 0.3
-    left = types.SimpleNamespace(p=[fx, 0, 600, 0, 0, fx, 180, 0, 0, 0, 1, 0], width=1200, height=360)
-    right = types.SimpleNamespace(p=[fx, 0, 600, -fx * B, 0, fx, 180, 0, 0, 0, 1, 0], width=1200, height=360)
-    cam = StereoCamera.from_camera_info(left, right)
-    assert cam.baseline == pytest.approx(B)
-    bad = types.SimpleNamespace(p=right.p, width=1000, height=360)
-    with pytest.raises(CameraError, match="size"):
-        StereoCamera.from_camera_info(left, bad)
 
 
 def test_projection_uses_full_matrices():

@@ -86,26 +86,6 @@ class StereoCamera:
                 raise CameraError(f"{where}: missing {key}")
         return cls(np.asarray(d["P2"]).reshape(3, 4), np.asarray(d["P3"]).reshape(3, 4), width, height)
 
-    @classmethod
-    def from_camera_info(cls, left, right) -> StereoCamera:
-        """Camera from a pair of ``sensor_msgs/CameraInfo``-like objects (duck typed: ``p`` or ``P``
-        with 12 numbers, ``width``, ``height``). The right ``P`` carries ``Tx = -fx * B``."""
-        def p_of(msg, name: str) -> np.ndarray:
-            p = getattr(msg, "p", None)
-            if p is None:
-                p = getattr(msg, "P", None)
-            if p is None:
-                raise CameraError(f"{name} camera_info: no P field")
-            p = np.asarray(p, dtype=np.float64).reshape(-1)
-            if p.size != 12:
-                raise CameraError(f"{name} camera_info: P must have 12 values, got {p.size}")
-            return p.reshape(3, 4)
-
-        if (int(left.width), int(left.height)) != (int(right.width), int(right.height)):
-            raise CameraError(f"camera_info: left size {left.width}x{left.height} differs from right "
-                              f"{right.width}x{right.height}")
-        return cls(p_of(left, "left"), p_of(right, "right"), int(left.width), int(left.height))
-
     # ------------------------------------------------------------------ projection
     def P(self, side: str) -> np.ndarray:
         """The 3x4 projection matrix of ``side`` ('left' or 'right')."""
