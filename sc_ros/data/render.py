@@ -1,0 +1,168 @@
+"""Render a synthetic ``Scene`` into a rectified stereo pair (both views z-buffered).
+
+Both views rasterise the same 3D polygons through their own full 3x4 ``P`` (``P_left`` /
+``P_right``), so occlusion, texture and disparity are consistent between them by
+construction. Lighting: Lambert (ambient + sun) per face, cast and contact shadows on the
+ground; then per-view optics blur, exposure/gain and sensor noise (from a precomputed noise
+pool, so the per-frame cost is one OpenCV call).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sc_ros.data import meshes as M
+from sc_ros.data.raster import FaceSet, Silhouette, ViewBuffers, render_view
+from sc_ros.data.scene import Scene, SceneObject
+from sc_ros.data.textures import TextureBank
+from sc_ros.geometry.box3d import corners
+
+_NOISE_SD = 20.0  # std of the precomputed noise pool (grey levels), centred on 128
+LOD_PX = 30.0     # objects shorter than this (pixels) are drawn without detail faces
+
+
+@dataclass
+class StereoRender:
+    """Both views of one scene, plus per-object silhouette masks of the left view."""
+
+    left: ViewBuffers
+    right: ViewBuffers
+    left_silhouette: dict[int, Silhouette]   # obj_id -> own silhouette in the left view
+    faces: FaceSet
+
+
+def noise_pool(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
+    """uint8 noise centred on 128 with std ``_NOISE_SD``, long enough for random offsets."""
+    n = width * height * 3
+    return np.clip(np.round(128 + _NOISE_SD * rng.standard_normal(n + n // 2 + 1)), 0, 255).astype(np.uint8)
+
+
+def assemble(scene: Scene) -> tuple[FaceSet, np.ndarray]:
+    """All faces of the scene (background first) and their colour ramps (n_mat, 2, 3)."""
+    parts = [scene.background]
+    ramps = [scene.bg_ramps]
+    off = len(scene.bg_ramps)
+    for obj in scene.objects:
+        parts.append(M.place(obj.template, obj.dims, obj.location, obj.rotation_y, obj.obj_id, off, obj.tex_map))
+        ramps.append(obj.ramps)
+        off += obj.ramps.shape[0]
+    return FaceSet.concat(parts), np.concatenate(ramps)
+
+
+def _shade(faces: FaceSet, scene: Scene) -> np.ndarray:
+    L = scene.light
+    up_n = -(faces.normal @ np.array([0.0, 1.0, 0.0]))
+    lam = np.maximum(faces.normal @ L.sun, 0.0)
+    return L.ambient * (0.8 + 0.2 * up_n) + L.sun_k * lam
+
+
+def _sky(scene: Scene, P: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Sky gradient by elevation above the horizon (identical for both rectified views)."""
+    g = scene.ground
+    # Image row of the horizon at the image centre: vanishing line of the ground plane.
+    Minv = np.linalg.inv(P[:, :3])
+    v = np.arange(height, dtype=np.float64)
+    rays = np.stack([np.full(height, width / 2.0), v, np.ones(height)], axis=1) @ Minv.T
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    elev = np.clip(rays @ g.up, 0.0, 1.0)          # sin(elevation)
+    w = np.sqrt(elev / 0.5).clip(0, 1)[:, None]
+    L = scene.light
+    col = (L.sky_horizon * (1 - w) + L.sky_top * w) * L.white * L.exposure
+    row = np.clip(col, 0, 255).astype(np.uint8)
+    return cv2.resize(row[:, None, :], (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def _shadow_polys(scene: Scene) -> list[tuple[np.ndarray, float]]:
+    """Ground polygons (3D, reference frame) darkened under objects (contact shadow: the grown
+    footprint) and, in sunshine, behind them (the box's shadow cast along the sun direction)."""
+    g, L = scene.ground, scene.light
+    if not scene.objects:
+        return []
+    objs = scene.objects
+    C = corners(np.array([o.dims for o in objs]), np.array([o.location for o in objs]),
+                np.array([o.rotation_y for o in objs]))                      # (N, 8, 3)
+    lift = 0.01 * g.up
+    foot = C[:, :4]
+    centre = foot.mean(axis=1, keepdims=True)
+    grow = np.array([0.12 if o.cls in ("Car", "Van") else 0.06 for o in objs])
+    half_diag = np.maximum(np.linalg.norm(foot[:, 0] - centre[:, 0], axis=1), 1e-3)
+    fp = centre + (foot - centre) * (1.0 + grow / half_diag)[:, None, None] + lift
+    out = [(p, L.contact_k) for p in fp]
+    if L.sunny:
+        top = C[:, 4:]
+        hgt = top @ g.up + g.height                                       # height above the ground
+        s_up = max(float(L.sun @ g.up), 0.2)
+        proj = top - (hgt / s_up)[..., None] * L.sun
+        foot_pt = g.point(np.array(0.0), np.array(0.0))
+        rel = np.concatenate([foot, proj], axis=1) - foot_pt
+        ab = np.stack([rel @ g.e_a, rel @ g.e_b], axis=-1).astype(np.float32)
+        for k in range(len(objs)):
+            hull = cv2.convexHull(ab[k]).reshape(-1, 2).astype(np.float64)
+            out.append((g.point(hull[:, 0], hull[:, 1]) + lift, L.shadow_k))
+    return out
+
+
+def _shadow_painter(polys, P: np.ndarray, width: int, height: int):
+    """Darken the ground inside the shadow polygons (after the ground, before anything else)."""
+    def paint(img: np.ndarray) -> None:
+        groups: dict[float, list[np.ndarray]] = {}
+        for poly, k in polys:
+            h = poly @ P[:, :3].T + P[:, 3]
+            if np.any(h[:, 2] < 0.3):
+                continue
+            groups.setdefault(k, []).append(h[:, :2] / h[:, 2:3])
+        for k_val, uvs in groups.items():
+            allp = np.concatenate(uvs)
+            x0, y0 = max(int(np.floor(allp[:, 0].min())), 0), max(int(np.floor(allp[:, 1].min())), 0)
+            x1 = min(int(np.ceil(allp[:, 0].max())) + 1, width)
+            y1 = min(int(np.ceil(allp[:, 1].max())) + 1, height)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            for uv in uvs:
+                cv2.fillConvexPoly(mask, np.round((uv - (x0, y0)) * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+            roi = img[y0:y1, x0:x1]
+            table = np.round(np.arange(256) * k_val).astype(np.uint8)
+            cv2.copyTo(cv2.LUT(roi, table), mask, roi)
+    return paint
+
+
+def render_scene(scene: Scene, bank: TextureBank) -> StereoRender:
+    """Rasterise both views of ``scene`` (no sensor effects; see ``finish_image``)."""
+    cam = scene.camera
+    faces, ramps = assemble(scene)
+    faces.shade = _shade(faces, scene)
+    gain = np.asarray(scene.light.white, np.float64) * scene.light.exposure
+    polys = _shadow_polys(scene)
+    # Level of detail: decals and small parts only for objects taller than LOD_PX pixels.
+    big = np.zeros(len(scene.objects) + 1, bool)
+    for o in scene.objects:
+        big[o.obj_id] = cam.fy * o.dims[0] / max(o.location[2], 0.1) >= LOD_PX
+    draw = ~faces.detail | big[faces.obj]
+    sky = _sky(scene, cam.P_left, cam.width, cam.height)  # rectified views share the sky
+    sil: dict[int, Silhouette] = {}
+    views = []
+    for P, s in ((cam.P_left, sil), (cam.P_right, None)):
+        views.append(render_view(faces, P, cam.width, cam.height, ramps, gain, bank.tiles, bank.means, sky,
+                                 after_background=_shadow_painter(polys, P, cam.width, cam.height),
+                                 silhouettes=s, draw=draw))
+    return StereoRender(views[0], views[1], sil, faces)
+
+
+def finish_image(img: np.ndarray, rng: np.random.Generator, pool: np.ndarray, noise_sd: float,
+                 blur_sigma: float, gain: float) -> np.ndarray:
+    """Optics blur, gain and additive Gaussian sensor noise (std ``noise_sd`` grey levels)."""
+    if blur_sigma > 0.05:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    n = img.size
+    off = int(rng.integers(0, pool.size - n))
+    noise = pool[off:off + n].reshape(img.shape)
+    beta = noise_sd / _NOISE_SD
+    return cv2.addWeighted(img, gain, noise, beta, -128.0 * beta)
+
+
+def object_table(scene: Scene) -> dict[int, SceneObject]:
+    return {o.obj_id: o for o in scene.objects}
