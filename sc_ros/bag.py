@@ -408,9 +408,15 @@ def run(args: argparse.Namespace) -> int:
             return 0
         if args.bag_command == "process":
             settings = settings_from_args(args)
-            BagReader(args.input).close()  # unreadable input: fail before loading the model
-            s = process(args.input, args.output, _detector(args, settings), settings,
-                        copy_inputs=not args.no_copy_inputs)
+            # Unreadable input or an existing output: fail before loading the model.
+            BagReader(args.input).close()
+            if Path(args.output).exists():
+                raise BagError(f"{args.output}: exists already, not overwriting")
+            try:
+                detector = _detector(args, settings)
+            except (OSError, ValueError, RuntimeError) as exc:
+                raise BagError(f"cannot load the model: {exc}") from None
+            s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs)
             print(f"processed {s['frames']} frames in {s['seconds']:.1f} s ({s['frames_per_s']:.2f} frames/s), "
                   f"{s['detections'] / max(1, s['frames']):.2f} detections per frame -> {s['out']}")
             if s["skipped"]:

@@ -1,0 +1,137 @@
+"""``sc-ros bag process`` / ``replay`` end to end: real bag files, real decoders, real signals, real DDS."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from node_harness import Client, NodeProcess, make_checkpoint, node_env
+from test_bag_io import write_stereo_bag
+
+from sc_ros.bag import OUT_DET3D, OUT_MARKERS, PRESETS, BagSettings, process
+from sc_ros.bag_io import BagReader
+from sc_ros.pipeline import StereoDetector
+
+SC_ROS = str(Path(sys.executable).parent / "sc-ros")
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    return make_checkpoint(tmp_path_factory.mktemp("ckpt") / "random.pt")
+
+
+@pytest.fixture(scope="module")
+def detector(checkpoint):
+    return StereoDetector(checkpoint, precision="fp32", score_threshold=0.0, max_detections=4)
+
+
+def _read_independently(bag_dir: Path) -> dict[str, list]:
+    """Decode every message of the output with mcap + mcap-ros2-support (not rosbags)."""
+    out: dict[str, list] = {}
+    with open(next(bag_dir.glob("*.mcap")), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
+            out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
+def test_process_writes_detections_readable_by_independent_decoders(tmp_path, detector):
+    bag = write_stereo_bag(tmp_path / "in", frames=5, w=96, h=32)
+    summary = process(str(bag), str(tmp_path / "out"), detector, BagSettings(dict(PRESETS["default"])))
+    assert summary["frames"] == 5 and summary["detections"] > 0 and not summary["interrupted"]
+    got = _read_independently(tmp_path / "out")
+    assert len(got[OUT_DET3D]) == 5 and len(got[OUT_MARKERS]) == 5
+    inputs = [m for _, m in got["/left/image_rect"]]
+    assert len(inputs) == 5 and len(got["/right/camera_info"]) == 5  # inputs copied
+    for (_, det), img in zip(got[OUT_DET3D], inputs):
+        assert (det.header.stamp.sec, det.header.stamp.nanosec) == (img.header.stamp.sec, img.header.stamp.nanosec)
+        assert det.header.frame_id == img.header.frame_id == "left_optical"
+        assert 0 < len(det.detections) <= 4 and det.detections[0].results[0].hypothesis.class_id
+    assert sum(len(d.detections) for _, d in got[OUT_DET3D]) == summary["detections"]
+    assert got[OUT_MARKERS][0][1].markers[0].action == 3
+    with BagReader(tmp_path / "out") as r:  # and rosbags agrees
+        assert r.topics[OUT_DET3D].count == 5
+
+
+def test_no_copy_inputs_and_existing_output(tmp_path, detector):
+    bag = write_stereo_bag(tmp_path / "in", frames=2, w=96, h=32)
+    process(str(bag), str(tmp_path / "out"), detector, BagSettings(dict(PRESETS["default"])), copy_inputs=False)
+    assert set(_read_independently(tmp_path / "out")) == {OUT_DET3D, OUT_MARKERS, "/stereo_centernet/detections_2d"}
+    res = subprocess.run([SC_ROS, "bag", "process", str(bag), str(tmp_path / "out")], capture_output=True, text=True)
+    assert res.returncode == 2 and "exists already" in res.stderr
+
+
+def test_unreadable_input_writes_nothing(tmp_path, checkpoint):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 1000)
+    res = subprocess.run([SC_ROS, "bag", "process", str(junk), str(tmp_path / "out"), "--checkpoint",
+                          str(checkpoint)], capture_output=True, text=True)
+    assert res.returncode == 2 and "not a readable rosbag2" in res.stderr
+    assert not (tmp_path / "out").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap"]
+
+
+def test_truncated_input_is_processed_as_far_as_it_goes(tmp_path, detector):
+    bag = write_stereo_bag(tmp_path / "in", frames=8, w=96, h=32)
+    data = next(bag.glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    s = process(str(cut), str(tmp_path / "out"), detector, BagSettings(dict(PRESETS["default"])))
+    assert 1 <= s["frames"] < 8 and s["recovered"] and any("cut off" in x for x in s["skipped"])
+    assert len(_read_independently(tmp_path / "out")[OUT_DET3D]) == s["frames"]
+
+
+def test_sigint_leaves_a_finalised_bag(tmp_path, checkpoint):
+    bag = write_stereo_bag(tmp_path / "in", frames=40, w=320, h=96)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([SC_ROS, "bag", "process", str(bag), str(out), "--checkpoint", str(checkpoint),
+                             "--json", str(tmp_path / "s.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    # Wait until it is really processing (the temporary output exists), then interrupt.
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not any(p.name.startswith(".out.") for p in tmp_path.iterdir()):
+        time.sleep(0.05)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert proc.returncode == 130 and "interrupted" in err
+    assert 0 < summary["frames"] < 40
+    got = _read_independently(out)
+    assert len(got[OUT_DET3D]) == summary["frames"]
+    assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())  # no temporary left behind
+
+
+@pytest.mark.parametrize("rate", [1.0, 4.0])
+def test_replay_into_a_running_node(tmp_path, checkpoint, rate):
+    """Every stereo set of the bag reaches the node; at a faster rate the node may drop
+    (counted in its diagnostics) but the bag side publishes everything."""
+    frames = 8
+    bag = write_stereo_bag(tmp_path / "in", frames=frames, w=320, h=96)
+    env = node_env()
+    node = NodeProcess(env, dict(model_path=str(checkpoint), score_threshold=0.0, max_detections=3,
+                                 dense_alignment="none", diagnostics_period=0.3))
+    client = Client(env)
+    try:
+        assert client.spin_until(lambda: "stereo_centernet" in client.node.get_node_names(), 60)
+        res = subprocess.run([SC_ROS, "bag", "replay", str(bag), "--rate", str(rate), "--wait-subscribers", "30"],
+                             env=env, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert "/left/image_rect=8" in res.stdout and "/right/camera_info=8" in res.stdout
+        client.spin_until(lambda: len(client.det3d) >= frames, 20)
+        client.spin(1.0)
+        diag = client.last_diag_values()
+        got = len(client.det3d)
+        dropped = int(diag.get("frames_dropped", 0))
+        if rate == 1.0:
+            assert got == frames, (got, diag)
+        else:
+            assert got >= 1 and got + dropped >= frames, (got, diag)
+    finally:
+        client.close()
+        node.stop()
