@@ -118,3 +118,17 @@ def write_label_file(path: str | os.PathLike, labels: list[KittiLabel]) -> None:
         for lab in labels:
             fh.write(format_label_line(lab) + "\n")
     os.replace(tmp, path)
+
+
+def label_from_object(obj, truncated: float = 0.0, occluded: int = 0) -> KittiLabel:
+    """A KITTI result line (with score) from an :class:`~sc_ros.geometry.object3d.Object3D`."""
+    return KittiLabel(type=obj.cls, truncated=truncated, occluded=occluded, alpha=obj.alpha, bbox=obj.box_left,
+                      dims=obj.dims, location=obj.location, rotation_y=obj.rotation_y, score=obj.score)
+
+
+def object_from_label(lab: KittiLabel):
+    """An Object3D from a label line (score 1 for ground truth without one)."""
+    from sc_ros.geometry.object3d import Object3D
+
+    return Object3D(cls=lab.type, score=1.0 if lab.score is None else lab.score, box_left=lab.bbox, dims=lab.dims,
+                    location=lab.location, rotation_y=lab.rotation_y, alpha=lab.alpha)

@@ -154,9 +154,10 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     j = np.argmin(c_fine, axis=1)
     jm, jp = np.maximum(j - 1, 0), np.minimum(j + 1, 2 * nf)
     cm, c0, cp = c_fine[kk, jm], c_fine[kk, j], c_fine[kk, jp]
-    denom = cm - 2.0 * c0 + cp
-    inner = (j > 0) & (j < 2 * nf) & np.isfinite(denom) & (denom > 0)
-    off = np.where(inner, 0.5 * (cm - cp) / np.where(inner, denom, 1.0), 0.0)
+    with np.errstate(invalid="ignore"):  # objects without a finite cost (inf - inf) are masked below
+        denom = cm - 2.0 * c0 + cp
+        inner = (j > 0) & (j < 2 * nf) & np.isfinite(denom) & (denom > 0)
+        off = np.where(inner, 0.5 * (cm - cp) / np.where(inner, denom, 1.0), 0.0)
     q_best = qf[kk, j] + np.clip(off, -0.5, 0.5) * (dq / nf)
     z_new = 1.0 / q_best
     good = np.isfinite(c0) & (npx >= min_pixels) & (z_new > 1.0) & np.isfinite(z_new)

@@ -1,0 +1,120 @@
+"""Synthetic stereo recordings with ground truth (``sc-ros bag make-demo``) and their scoring.
+
+Recording layout (rosbag2, MCAP): ``/left/image_rect`` and ``/right/image_rect``
+(sensor_msgs/Image bgr8, or with ``compressed`` sensor_msgs/CompressedImage JPEG on
+``/left/image_rect/compressed`` ...), ``/left/camera_info``, ``/right/camera_info``, and
+``/ground_truth/detections_3d`` (vision_msgs/Detection3DArray, header = the left image's).
+
+Ground truth carries more than a Detection3DArray can say (KITTI's truncation, occlusion
+level and 2D box decide the Easy/Moderate/Hard difficulty), so each GT ``Detection3D.id``
+holds the object's full KITTI label line, prefixed ``kitti:``. The box fields of the
+message itself are the same object in the usual conventions. DontCare regions are not
+in the recording (they are no objects), so detections there count as false positives.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from msg_adapters import RosbagsFactory, jazzy_typestore
+from msg_adapters.camera_info import camera_infos_from_stereo
+from msg_adapters.detections import from_detection3d_array, to_detection3d_array
+from msg_adapters.image import array_to_image, rgb_to_compressed
+from sc_ros.bag import GT_TOPIC, OUT_DET2D, OUT_DET3D, PRESETS
+from sc_ros.bag_io import AtomicBagWriter, BagReader
+from sc_ros.data.kitti_label import format_label_line, label_from_object, object_from_label, parse_label_line
+
+T0_NS = 1_700_000_000_000_000_000
+GT_PREFIX = "kitti:"
+
+
+def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width: int = 1242, height: int = 375,
+              rate_hz: float = 10.0) -> Path:
+    """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2."""
+    from tqdm import tqdm
+
+    from sc_ros.data.synth import SynthStereoSource
+
+    store = jazzy_typestore()
+    f = RosbagsFactory(store)
+    src = SynthStereoSource(seed=seed, n_frames=frames, width=width, height=height)
+    topics = dict(PRESETS["default"])
+    wr = AtomicBagWriter(out, store)
+    try:
+        for i in tqdm(range(frames), unit="frame", disable=not sys.stderr.isatty()):
+            s = src[i]
+            t = T0_NS + int(round(i * 1e9 / rate_hz))
+            stamp = f.new("builtin_interfaces/msg/Time", sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
+            hl = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="stereo_left_optical")
+            hr = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="stereo_right_optical")
+            li, ri = camera_infos_from_stereo(s.camera, hl, hr, factory=f)
+            wr.write(topics["left_info"], "sensor_msgs/msg/CameraInfo", t, li)
+            wr.write(topics["right_info"], "sensor_msgs/msg/CameraInfo", t, ri)
+            for side, img, h in (("left", s.left, hl), ("right", s.right, hr)):
+                if compressed:
+                    wr.write(topics[f"{side}_image"] + "/compressed", "sensor_msgs/msg/CompressedImage", t,
+                             rgb_to_compressed(img, "jpeg", h, quality=92, factory=f))
+                else:
+                    wr.write(topics[f"{side}_image"], "sensor_msgs/msg/Image", t,
+                             array_to_image(np.ascontiguousarray(img[..., ::-1]), "bgr8", h, f))
+            gt = [lab for lab in s.labels if lab.type != "DontCare"]
+            msg = to_detection3d_array([object_from_label(lab) for lab in gt], hl, f)
+            for det, lab in zip(msg.detections, gt):
+                det.id = GT_PREFIX + format_label_line(lab)
+            wr.write(GT_TOPIC, "vision_msgs/msg/Detection3DArray", t, msg)
+    except BaseException:
+        wr.abort()
+        raise
+    return wr.close()
+
+
+def _by_stamp(path: str, topic: str, store) -> dict[int, object]:
+    out = {}
+    with BagReader(path) as r:
+        if topic not in r.topics:
+            return out
+        for raw in r.messages(topics=[topic]):
+            msg = store.deserialize_cdr(raw.data, raw.msgtype)
+            out[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
+    return out
+
+
+def score_against_ground_truth(gt_bag: str, det_bag: str, classes=("Car",)) -> dict:
+    """AP (KITTI protocol) of the detections in ``det_bag`` against the GT topic of ``gt_bag``,
+    frames matched by header stamp; plus the median depth error of matched Car detections."""
+    from sc_ros.eval.kitti import evaluate
+    from sc_ros.geometry.iou import iou_bev
+
+    store = jazzy_typestore()
+    gts = _by_stamp(gt_bag, GT_TOPIC, store)
+    dets = _by_stamp(det_bag, OUT_DET3D, store)
+    boxes = _by_stamp(det_bag, OUT_DET2D, store)  # left boxes, same order as the 3D detections
+    stamps = sorted(gts)
+    gt_labels, dt_labels, dz = [], [], []
+    for st in stamps:
+        g = [parse_label_line(d.id[len(GT_PREFIX):], f"{gt_bag}:{st}") for d in gts[st].detections
+             if d.id.startswith(GT_PREFIX)]
+        objs = from_detection3d_array(dets[st]) if st in dets else []
+        for o, d2 in zip(objs, boxes[st].detections if st in boxes else []):
+            c, sx, sy = d2.bbox.center.position, d2.bbox.size_x, d2.bbox.size_y
+            o.box_left = np.array([c.x - sx / 2, c.y - sy / 2, c.x + sx / 2, c.y + sy / 2])
+        dl = [label_from_object(o) for o in objs]
+        gt_labels.append(g)
+        dt_labels.append(dl)
+        cars_g = [x for x in g if x.type == "Car"]
+        cars_d = [x for x in dl if x.type == "Car"]
+        if cars_g and cars_d:
+            a = np.array([[*x.location, *x.dims, x.rotation_y] for x in cars_g])
+            b = np.array([[*x.location, *x.dims, x.rotation_y] for x in cars_d])
+            iou = iou_bev(a, b)
+            for i in range(len(cars_g)):
+                j = int(np.argmax(iou[i]))
+                if iou[i, j] > 0.1:
+                    dz.append(abs(b[j, 2] - a[i, 2]))
+    return {"frames": len(stamps), "frames_with_detections": sum(1 for s in stamps if s in dets),
+            "gt_labels": gt_labels, "dt_labels": dt_labels,
+            "median_depth_error_m": float(np.median(dz)) if dz else float("nan"), "matched_cars": len(dz),
+            "result": evaluate(gt_labels, dt_labels, classes) if stamps else None}

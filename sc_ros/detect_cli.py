@@ -1,0 +1,56 @@
+"""``sc-ros detect``: run the detector over a KITTI-layout folder and write KITTI result files.
+
+For every image id of the split, ``OUT/<id>.txt`` holds one result line per detection
+(label fields + score; empty file when nothing is found) and ``OUT/right/<id>.txt`` the
+parallel right-image boxes, the format ``sc-ros eval --pred-right`` reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
+    p.add_argument("--data", required=True, help="KITTI object root (with training/ and ImageSets/) or a subset dir")
+    p.add_argument("--split", default=None, help="split file or name (e.g. val); default: every image")
+    p.add_argument("--out", required=True, help="result folder")
+    p.add_argument("--align", choices=("none", "all", "screened"), default="screened")
+    p.add_argument("--keypoints", choices=("four", "one", "none"), default=None,
+                   help="keypoint strategy at inference (default: the checkpoint's)")
+    p.add_argument("--score-threshold", type=float, default=None)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--limit", type=int, default=None, help="only the first N images")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sc_ros.data.kitti import KittiObjectDataset
+    from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
+    from sc_ros.pipeline import StereoDetector, default_model_path
+
+    ds = KittiObjectDataset(args.data, split=args.split, classes=None)
+    ids = ds.ids[: args.limit] if args.limit else ds.ids
+    opts = {"dense_alignment": args.align}
+    if args.keypoints:
+        opts["keypoint_strategy"] = args.keypoints
+    if args.score_threshold is not None:
+        opts["score_threshold"] = args.score_threshold
+    det = StereoDetector(args.checkpoint or default_model_path(), device=args.device, precision=args.precision,
+                         **opts)
+    out = Path(args.out)
+    (out / "right").mkdir(parents=True, exist_ok=True)
+    n_obj = 0
+    for i in tqdm(range(len(ids)), unit="img", disable=not sys.stderr.isatty()):
+        s = ds[i]
+        objects = det.detect(s.left, s.right, s.camera)
+        n_obj += len(objects)
+        write_label_file(out / f"{s.image_id}.txt", [label_from_object(o) for o in objects])
+        write_label_file(out / "right" / f"{s.image_id}.txt",
+                         [KittiLabel(type=o.cls, bbox=o.box_right, score=o.score) for o in objects])
+    print(f"{len(ids)} images, {n_obj} detections -> {out} (right boxes in {out / 'right'})")
+    return 0
