@@ -45,3 +45,22 @@ def write_results(area: str, records: list[dict]) -> Path:
         goal = "" if r["goal"] is None else f" (goal {'<=' if r['better'] == 'lower' else '>='} {r['goal']})"
         print(f"{r['name']}: {r['value']:.4g} {r['unit']}{goal}")
     return out
+
+
+def bench_checkpoint(tmp_dir: str | os.PathLike, width: int = 1280, height: int = 384) -> tuple[Path, bool]:
+    """The shipped model if present (True), else a random-initialised one at ``width`` x ``height``
+    (False; timings then use a score threshold of 0 and top-K objects, see each record's detail)."""
+    from sc_ros.pipeline import default_model_path
+
+    shipped = default_model_path()
+    if shipped.is_file():
+        return shipped, True
+    import torch
+
+    from sc_ros.model.checkpoint import save_checkpoint
+    from sc_ros.model.config import ModelConfig
+    from sc_ros.model.network import StereoCenterNet
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(class_names=("Car", "Pedestrian", "Cyclist"), input_width=width, input_height=height)
+    return save_checkpoint(Path(tmp_dir) / "bench_random.pt", StereoCenterNet(cfg), cfg), False

@@ -1,0 +1,69 @@
+"""Node overhead at 1280x384 (area "node").
+
+The node runs in its own process; a client publishes one stereo set at a time (1280x384,
+so no queueing) and measures end-to-end latency from the publish of the right image to the
+receipt of the Detection3DArray. Overhead = end-to-end latency - the pipeline's own time
+for that frame, taken from the node's diagnostics (``pipeline_ms_median`` over the same
+frames). Medians and p95 over the run; real DDS on localhost with the SHM profile.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench.common import bench_checkpoint, record, write_results
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
+
+FRAMES = 15
+
+
+def main() -> None:
+    from node_harness import Client, NodeProcess, node_env, stereo_frame
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt, trained = bench_checkpoint(tmp)
+        params = dict(model_path=str(ckpt), input_width=1280, input_height=384, diagnostics_period=0.5)
+        if not trained:
+            params.update(score_threshold=0.0, max_detections=20)
+        env = node_env()
+        node = NodeProcess(env, params)
+        client = Client(env)
+        try:
+            assert client.wait_connected(60), node.output()
+            e2e = []
+            for i in range(FRAMES + 2):
+                f = stereo_frame(10_000 + i, 1280, 384)
+                n = len(client.det3d)
+                for slot in ("left_info", "right_info", "left_image"):
+                    client.pub[slot].publish(f[slot])
+                t_pub = time.time_ns()
+                client.pub["right_image"].publish(f["right_image"])
+                if not client.spin_until(lambda n=n: len(client.det3d) > n, 30):
+                    raise RuntimeError("no detections from the node: " + node.output()[-2000:])
+                if i >= 2:  # the first frames warm up the model
+                    e2e.append((client.det3d_times[-1] - t_pub) / 1e6)
+                client.spin(0.2)
+            client.spin(1.0)
+            diag = client.last_diag_values()
+        finally:
+            client.close()
+            node.stop()
+    pipe = float(diag["pipeline_ms_median"])
+    over = sorted(x - pipe for x in e2e)
+    med = statistics.median(over)
+    p95 = over[int(0.95 * (len(over) - 1))]
+    detail = dict(frames=len(e2e), e2e_ms_median=statistics.median(e2e), pipeline_ms_median=pipe,
+                  trained_model=trained, size="1280x384")
+    write_results("node", [
+        record("node.overhead_ms_median", med, "ms", 5.0, "lower", None, **detail),
+        record("node.overhead_ms_p95", p95, "ms", None, "lower", None, **detail),
+    ])
+
+
+if __name__ == "__main__":
+    main()
