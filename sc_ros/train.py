@@ -57,7 +57,7 @@ from sc_ros.model.checkpoint import (
     source_revision,
 )
 from sc_ros.model.config import ModelConfig
-from sc_ros.model.dataset import EpochSampler, StereoTargetDataset
+from sc_ros.model.dataset import EpochSampler, StereoTargetDataset, pad_to_input
 from sc_ros.model.infer import cpu_has_fast_bf16
 from sc_ros.model.losses import StereoLoss
 from sc_ros.model.network import StereoCenterNet
@@ -75,6 +75,7 @@ DEFAULTS: dict = {
         "split": "train",
         "val_frames": 0,        # synth: held-out frames (seed + 1) for a validation loss
         "val_split": "val",
+        "cache": False,         # keep raw samples in memory after first use (per loader worker)
     },
     "augment": {
         "enabled": True,
@@ -169,39 +170,50 @@ def load_config(path: str | None, overrides: list[str] = (), base: dict | None =
 def build_source(data: dict, cfg: ModelConfig, split: str = "train"):
     """The sample source of the config's ``data`` section (train or val)."""
     if data["source"] == "synth":
-        from sc_ros.data.synth import SynthStereoSource
+        from sc_ros.data.scene import SceneConfig
+        from sc_ros.data.synth import SynthConfig, SynthStereoSource
 
         w = int(data["render_width"]) or cfg.input_width
         h = int(data["render_height"]) or cfg.input_height
         seed = int(data["seed"]) + (0 if split == "train" else 1)
         n = int(data["frames"] if split == "train" else data["val_frames"])
-        return SynthStereoSource(seed=seed, n_frames=n, width=w, height=h, **dict(data.get("synth") or {}))
+        opts = dict(data.get("synth") or {})
+        try:
+            if "scene" in opts:
+                opts["scene"] = SceneConfig(**opts["scene"])
+            synth_cfg = SynthConfig(width=w, height=h, **opts)
+        except TypeError as e:
+            raise ConfigError(f"data.synth: {e}") from e
+        return SynthStereoSource(seed=seed, n_frames=n, width=w, height=h, config=synth_cfg)
     if data["source"] == "kitti":
         from sc_ros.data.kitti import KittiObjectDataset
 
         if not data.get("kitti_root"):
             raise ConfigError("data.kitti_root: required for source 'kitti'")
+        # Every label is read; the targets keep only the model's classes.
         return KittiObjectDataset(data["kitti_root"], split=data["split"] if split == "train" else data["val_split"],
-                                  classes=tuple(cfg.class_names))
+                                  classes=None)
     raise ConfigError(f"data.source: expected 'synth' or 'kitti', got {data['source']!r}")
 
 
 class Augmenter:
-    """Picklable augmentation callable (the data layer's functions, configured)."""
+    """Picklable training augmentation: the data layer's stereo flip-swap, random scaling and
+    padding to the input size (``sc_ros.data.augment``), configured by the ``augment`` section.
+    With ``augment.enabled: false`` samples are only padded."""
 
     def __init__(self, aug: dict, cfg: ModelConfig) -> None:
         self.aug = dict(aug)
         self.size = (cfg.input_width, cfg.input_height)
 
     def __call__(self, sample, rng: np.random.Generator):
+        a = self.aug
+        if not a.get("enabled", True):
+            return pad_to_input(sample, *self.size)
         from sc_ros.data import augment
 
-        a = self.aug
-        if a.get("enabled", True):
-            return augment.augment_train(sample, rng, self.size, flip_prob=float(a["flip_swap"]),
-                                         scale_prob=float(a["scale_prob"]),
-                                         scale_range=(float(a["scale_min"]), float(a["scale_max"])))
-        return augment.pad_to(sample, *self.size)
+        return augment.augment_train(sample, rng, self.size, flip_prob=float(a["flip_swap"]),
+                                     scale_prob=float(a["scale_prob"]),
+                                     scale_range=(float(a["scale_min"]), float(a["scale_max"])))
 
 
 class PadOnly:
@@ -211,9 +223,7 @@ class PadOnly:
         self.size = (cfg.input_width, cfg.input_height)
 
     def __call__(self, sample, rng):
-        from sc_ros.data import augment
-
-        return augment.pad_to(sample, *self.size)
+        return pad_to_input(sample, *self.size)
 
 
 # --------------------------------------------------------------------------- distributed
@@ -309,7 +319,8 @@ class Trainer:
             aug = Augmenter(config["augment"], self.cfg)
         else:
             aug = augment or None  # False: no augmentation
-        self.dataset = StereoTargetDataset(self.source, self.cfg, aug, seed=int(tr["seed"]))
+        self.dataset = StereoTargetDataset(self.source, self.cfg, aug, seed=int(tr["seed"]),
+                                           cache=bool(config["data"].get("cache")))
         bs = int(tr["batch_size"])
         probe = EpochSampler(len(self.dataset), bs, int(tr["seed"]), self.rank, self.world)
         self.steps_per_epoch = probe.steps_per_epoch
@@ -446,7 +457,7 @@ class Trainer:
             if self.is_main and (self.step % log_every == 0 or self.step == self.end_step):
                 now = time.perf_counter()
                 row = {"step": self.step, "epoch": self.step / self.steps_per_epoch,
-                       "lr": self.optimizer.param_groups[0]["lr"],
+                       "learning_rate": self.optimizer.param_groups[0]["lr"],
                        **{k: v / n_acc for k, v in acc.items()},
                        "sec_per_it": (now - t_log) / n_acc, "wall_s": now - t_start}
                 self._log_csv("train_log.csv", row)
@@ -477,10 +488,14 @@ class Trainer:
     # --- logging
     def _log_csv(self, name: str, row: dict) -> None:
         path = self.out_dir / name
-        new = not path.exists()
+        fields = list(row)
+        if path.exists():  # keep an existing file's columns (a resumed run appends to it)
+            with open(path, newline="") as f:
+                header = next(csv.reader(f), None)
+            fields = header or fields
         with open(path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
-            if new:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore", restval="")
+            if f.tell() == 0:
                 w.writeheader()
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
 

@@ -16,6 +16,7 @@ data:
   render_width: 621     # KITTI's 1242x375 camera at half size, padded to 640x192
   render_height: 188
   val_frames: 48
+  cache: true          # ~1.8 GB: render each frame once, not once per epoch
 augment:
   flip_swap: 0.5
   scale_prob: 0.5

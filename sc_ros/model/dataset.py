@@ -29,18 +29,27 @@ class StereoTargetDataset(Dataset):
     pass ``augment=None`` and samples must already be at the input size.
     """
 
-    def __init__(self, source, cfg: ModelConfig, augment: Callable | None = None, seed: int = 0) -> None:
+    def __init__(self, source, cfg: ModelConfig, augment: Callable | None = None, seed: int = 0,
+                 cache: bool = False) -> None:
         self.source = source
         self.cfg = cfg
         self.augment = augment
         self.seed = int(seed)
+        # cache=True keeps every raw (un-augmented) sample after its first use, per process:
+        # the synthetic renderer then runs once per frame instead of once per epoch.
+        self.cache: dict[int, object] | None = {} if cache else None
 
     def __len__(self) -> int:
         return len(self.source)
 
     def __getitem__(self, key) -> dict[str, torch.Tensor]:
         epoch, index = key if isinstance(key, tuple) else (0, int(key))
-        sample = self.source[index]
+        if self.cache is not None and index in self.cache:
+            sample = self.cache[index]
+        else:
+            sample = self.source[index]
+            if self.cache is not None:
+                self.cache[index] = sample
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, int(epoch), int(index)])
             sample = self.augment(sample, rng)
@@ -54,6 +63,26 @@ class StereoTargetDataset(Dataset):
         item["left"] = torch.from_numpy(np.ascontiguousarray(sample.left)).permute(2, 0, 1)
         item["right"] = torch.from_numpy(np.ascontiguousarray(sample.right)).permute(2, 0, 1)
         return item
+
+
+def pad_to_input(sample, width: int, height: int):
+    """Pad both images at the right/bottom with zeros to ``width`` x ``height`` (pixel
+    coordinates, camera matrices and labels are unchanged by padding there)."""
+    from sc_ros.data.sample import StereoSample
+    from sc_ros.geometry.camera import StereoCamera
+
+    h, w = sample.left.shape[:2]
+    if (w, h) == (width, height):
+        return sample
+    if w > width or h > height:
+        raise ValueError(f"sample {sample.image_id}: {w}x{h} is larger than the input {width}x{height}")
+    pads = []
+    for img in (sample.left, sample.right):
+        p = np.zeros((height, width, 3), np.uint8)
+        p[:h, :w] = img
+        pads.append(p)
+    cam = StereoCamera(sample.camera.P_left, sample.camera.P_right, width, height)
+    return StereoSample(sample.image_id, pads[0], pads[1], cam, list(sample.labels))
 
 
 class EpochSampler(Sampler):

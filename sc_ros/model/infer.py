@@ -12,6 +12,11 @@
 
 ``precision="fp32"`` forces the exact path (tests always use it); ``"bf16"`` forces bf16.
 :class:`Predictor` wraps a model: uint8 images in, :class:`Detections2D3D` out.
+
+``compile=True`` (opt-in, off by default) additionally runs the network through
+``torch.compile`` (inductor, frozen weights; with bf16 the weights are cast to bf16). Measured
+here about 1.3-2x faster than eager bf16 at 1280x384, but the first call compiles for 20-50 s
+on 2 cores, so the product does not depend on it; any compile failure falls back to eager.
 """
 
 from __future__ import annotations
@@ -94,11 +99,31 @@ class Predictor:
     """
 
     def __init__(self, model: torch.nn.Module, cfg: ModelConfig, precision: str = "auto",
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", compile: bool = False) -> None:
         self.plan = select_precision(precision, device)
         self.cfg = cfg
         fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
         self.model = model.to(self.plan.device).to(memory_format=fmt).eval()
+        self._run = self.model
+        self._input_dtype = torch.float32
+        if compile:
+            self._compile()
+
+    def _compile(self) -> None:
+        try:
+            import torch._inductor.config as inductor_config
+
+            inductor_config.freezing = True
+            if self.plan.dtype == torch.bfloat16:
+                self.model = self.model.to(torch.bfloat16)
+                self._input_dtype = torch.bfloat16
+            self._run = torch.compile(self.model)
+        except Exception as e:  # noqa: BLE001 - compile is an optional accelerator
+            import warnings
+
+            warnings.warn(f"torch.compile unavailable, running eager: {type(e).__name__}: {e}", stacklevel=2)
+            self.model = self.model.float()
+            self._run, self._input_dtype = self.model, torch.float32
 
     @torch.inference_mode()
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -106,8 +131,23 @@ class Predictor:
         if self.plan.channels_last:
             left = left.contiguous(memory_format=torch.channels_last)
             right = right.contiguous(memory_format=torch.channels_last)
+        left = left.to(self.plan.device, self._input_dtype)
+        right = right.to(self.plan.device, self._input_dtype)
+        if self._run is not self.model:
+            try:
+                if self._input_dtype == torch.bfloat16:  # compiled bf16 weights: no autocast needed
+                    return activate(self._run(left, right))
+                with self.plan.autocast():
+                    return activate(self._run(left, right))
+            except Exception as e:  # noqa: BLE001 - compile failed on first use: fall back
+                import warnings
+
+                warnings.warn(f"torch.compile failed, running eager: {type(e).__name__}: {e}", stacklevel=2)
+                self.model = self.model.float()
+                self._run, self._input_dtype = self.model, torch.float32
+                left, right = left.float(), right.float()
         with self.plan.autocast():
-            raw = self.model(left.to(self.plan.device), right.to(self.plan.device))
+            raw = self._run(left, right)
         return activate(raw)
 
     def predict(self, lefts, rights, center_threshold: float | None = None,
