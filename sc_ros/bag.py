@@ -18,8 +18,10 @@ image topic missing from the bag falls back to ``<topic>/compressed`` when that 
 from __future__ import annotations
 
 import argparse
+import queue
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -199,12 +201,60 @@ class _StopFlag:
             signal.signal(sig, h)
 
 
+def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs: bool, out: queue.Queue,
+                    stop: threading.Event) -> None:
+    """Producer: read, deserialise, synchronise and decode, in recording order, into ``out``.
+
+    Items: ("raw", RawMessage) to copy, ("frame", SyncedSet, left, right, camera),
+    ("bad", SyncedSet, reason), ("error", exception), ("end",). Runs in a thread so that JPEG
+    decoding and CDR work overlap the network (OpenCV and numpy release the GIL)."""
+    cache: dict = {}
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                out.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    try:
+        for raw, sets, _ in stereo_sets(reader, settings, store):
+            if copy_inputs and not put(("raw", raw)):
+                return
+            for st in sets:
+                li, ri = st.msgs["left_image"][0], st.msgs["right_image"][0]
+                linfo, rinfo = st.msgs["left_info"][0], st.msgs["right_info"][0]
+                try:
+                    left, right = decode_image(li), decode_image(ri)
+                    key = (tuple(linfo.p), tuple(rinfo.p), linfo.width, linfo.height)
+                    if key not in cache:
+                        cache[key] = stereo_camera_from_infos(linfo, rinfo)
+                    camera = cache[key]
+                    if left.shape != right.shape or camera.size != (left.shape[1], left.shape[0]):
+                        raise AdapterError("size", f"left {left.shape[:2]}, right {right.shape[:2]}, "
+                                                   f"camera_info {camera.height, camera.width}")
+                except AdapterError as exc:
+                    if not put(("bad", st, str(exc))):
+                        return
+                    continue
+                if not put(("frame", st, left, right, camera)):
+                    return
+            if stop.is_set():
+                return
+    except Exception as exc:  # handed to the consumer, which re-raises it
+        put(("error", exc))
+        return
+    put(("end",))
+
+
 def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_inputs: bool = True,
             progress: bool | None = None) -> dict:
     """Run ``detector`` on every stereo set of ``in_path`` and write ``out_path`` (MCAP rosbag2).
 
     Returns a summary dict: frames, seconds, frames_per_s, pipeline_s, detections, bad_frames,
-    skipped (damage report), interrupted, out.
+    skipped (damage report), recovered, interrupted, out.
     """
     from tqdm import tqdm
 
@@ -216,53 +266,62 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     expected = reader.topics[slots["left_image"]].count
     bar = tqdm(total=expected, unit="frame", disable=(not sys.stderr.isatty()) if progress is None else not progress)
     summary = {"frames": 0, "detections": 0, "bad_frames": 0, "pipeline_s": 0.0, "interrupted": False}
-    camera_cache: dict = {}
+    items: queue.Queue = queue.Queue(maxsize=8)
+    stop = threading.Event()
+    producer = threading.Thread(target=_prepare_frames, args=(reader, settings, store, copy_inputs, items, stop),
+                                name="bag_reader", daemon=True)
     t0 = time.perf_counter()
     try:
         with _StopFlag() as flag:
-            for raw, sets, _ in stereo_sets(reader, settings, store):
-                if copy_inputs:
-                    ti = reader.topics[raw.topic]
-                    writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01)
-                for s in sets:
-                    (li, t_log), (ri, _) = s.msgs["left_image"], s.msgs["right_image"]
-                    linfo, rinfo = s.msgs["left_info"][0], s.msgs["right_info"][0]
-                    try:
-                        left, right = decode_image(li), decode_image(ri)
-                        key = (tuple(linfo.p), tuple(rinfo.p), linfo.width, linfo.height)
-                        if key not in camera_cache:
-                            camera_cache[key] = stereo_camera_from_infos(linfo, rinfo)
-                        camera = camera_cache[key]
-                        if left.shape != right.shape or camera.size != (left.shape[1], left.shape[0]):
-                            raise AdapterError("size", f"left {left.shape[:2]}, right {right.shape[:2]}, "
-                                                       f"camera_info {camera.height, camera.width}")
-                    except AdapterError as exc:
-                        summary["bad_frames"] += 1
-                        reader.report.skipped.append(f"frame @ {s.stamp}: {exc}")
-                        continue
-                    tp = time.perf_counter()
-                    objects = detector.detect(left, right, camera)
-                    summary["pipeline_s"] += time.perf_counter() - tp
-                    header = li.header
-                    writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
-                                 to_detection3d_array(objects, header, f))
-                    writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
-                                 to_marker_array(objects, header, 0.0, f))
-                    writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
-                                 to_detection2d_array(objects, header, f))
-                    summary["frames"] += 1
-                    summary["detections"] += len(objects)
-                    bar.update(1)
-                    el = time.perf_counter() - t0
-                    bar.set_postfix(fps=f"{summary['frames'] / el:.2f}")
+            producer.start()
+            while True:
                 if flag.stop:
                     summary["interrupted"] = True
                     break
+                try:
+                    item = items.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                kind = item[0]
+                if kind == "end":
+                    break
+                if kind == "error":
+                    raise item[1]
+                if kind == "raw":
+                    raw = item[1]
+                    ti = reader.topics[raw.topic]
+                    writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01)
+                    continue
+                st = item[1]
+                if kind == "bad":
+                    summary["bad_frames"] += 1
+                    reader.report.skipped.append(f"frame @ {st.stamp}: {item[2]}")
+                    continue
+                left, right, camera = item[2:]
+                li, t_log = st.msgs["left_image"]
+                tp = time.perf_counter()
+                objects = detector.detect(left, right, camera)
+                summary["pipeline_s"] += time.perf_counter() - tp
+                header = li.header
+                writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
+                             to_detection3d_array(objects, header, f))
+                writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
+                             to_marker_array(objects, header, 0.0, f))
+                writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
+                             to_detection2d_array(objects, header, f))
+                summary["frames"] += 1
+                summary["detections"] += len(objects)
+                bar.update(1)
+                bar.set_postfix(fps=f"{summary['frames'] / (time.perf_counter() - t0):.2f}")
     except BaseException:
+        stop.set()
+        producer.join(timeout=10)
         bar.close()
         writer.abort()
         reader.close()
         raise
+    stop.set()
+    producer.join(timeout=10)
     bar.close()
     out = writer.close()
     reader.close()

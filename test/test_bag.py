@@ -87,7 +87,7 @@ def test_truncated_input_is_processed_as_far_as_it_goes(tmp_path, detector):
 
 
 def test_sigint_leaves_a_finalised_bag(tmp_path, checkpoint):
-    bag = write_stereo_bag(tmp_path / "in", frames=40, w=320, h=96)
+    bag = write_stereo_bag(tmp_path / "in", frames=150, w=320, h=96)
     out = tmp_path / "out"
     proc = subprocess.Popen([SC_ROS, "bag", "process", str(bag), str(out), "--checkpoint", str(checkpoint),
                              "--json", str(tmp_path / "s.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -96,12 +96,12 @@ def test_sigint_leaves_a_finalised_bag(tmp_path, checkpoint):
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not any(p.name.startswith(".out.") for p in tmp_path.iterdir()):
         time.sleep(0.05)
-    time.sleep(1.5)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     summary = json.loads((tmp_path / "s.json").read_text())
     assert proc.returncode == 130 and "interrupted" in err
-    assert 0 < summary["frames"] < 40
+    assert 0 < summary["frames"] < 150
     got = _read_independently(out)
     assert len(got[OUT_DET3D]) == summary["frames"]
     assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())  # no temporary left behind
