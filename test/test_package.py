@@ -63,3 +63,11 @@ def test_ruff_clean():
     files = subprocess.run(["git", "ls-files", "*.py"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     res = subprocess.run([str(ruff), "check", *(files or ["."])], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout[-3000:]
+
+
+def test_readme_starts_with_the_two_commands_and_documents_every_parameter():
+    text = (ROOT / "README.md").read_text()
+    head = text[:1500]
+    assert "make demo" in head and "make test" in head
+    for p in PARAMS:
+        assert f"`{p.name}`" in text, p.name
