@@ -191,11 +191,12 @@ def _bands(uv: np.ndarray, x0: int, x1: int, y0: int, y1: int) -> list[tuple[int
     return out
 
 
+_RAMP_T = np.linspace(0.0, 1.0, 256)[:, None]
 _BAND = 16          # rows per band when a large face's bounding box is mostly empty
 _BIG_ROI = 12000    # pixels: faces with a larger bounding box are considered for banding
 _TINY = 400         # pixels: faces with a smaller bounding box are drawn in a flat colour
 _NEAREST_BEYOND = 12.0  # metres: faces wholly beyond this depth sample textures with nearest neighbour
-_STACK_LIMIT = 30000  # faces x bounding-box pixels: objects below are drawn in one vectorised pass
+_STACK_LIMIT = 60000  # faces x bounding-box pixels: objects below are drawn in one vectorised pass
 
 
 @dataclass
@@ -298,6 +299,14 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
     wmin_l, conv_l, obj_l, zb_l = fv.wmin.tolist(), faces.convex.tolist(), faces.obj.tolist(), faces.zbuf.tolist()
     x0_l, x1_l, y0_l, y1_l = X0.tolist(), X1.tolist(), Y0.tolist(), Y1.tolist()
     tex_l, interp_l, start_l, qf_l = tex_use.tolist(), interp.tolist(), faces.start.tolist(), fv.q.tolist()
+    # Polygon areas (shoelace, vectorised over faces) for the banding decision.
+    s0 = faces.start[:-1]
+    nxt = np.arange(faces.verts.shape[0]) + 1
+    nxt[faces.start[1:] - 1] = s0
+    uvc = np.nan_to_num(fv.uv, nan=0.0, posinf=0.0, neginf=0.0)
+    cross = uvc[:, 0] * uvc[nxt, 1] - uvc[nxt, 0] * uvc[:, 1]
+    area_l = (0.5 * np.abs(np.add.reduceat(cross, s0))).tolist()
+    qx_l, qy_l = qx.tolist(), qy.tolist()
     for rank, f in enumerate(order.tolist() + [-1]):
         if rank == n_bg and after_background is not None:
             after_background(img)
@@ -324,12 +333,12 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
             continue
         oid, zbuf, tex = obj_l[f], zb_l[f], tex_l[f]
         if tex >= 0:
-            t = np.linspace(0.0, 1.0, 256)[:, None]
-            lut8 = np.minimum((A[f] + (B[f] - A[f]) * t) * k_face[f], 255.0).astype(np.uint8)
+            lut8 = np.minimum((A[f] + (B[f] - A[f]) * _RAMP_T) * k_face[f], 255.0).astype(np.uint8)[:, None, :]
             Hf = fv.H[f]
         # Large, mostly empty rectangles (long thin ground strips) are processed in row bands
         # whose column ranges come from the polygon itself.
-        if (y1 - y0) * (x1 - x0) > _BIG_ROI and _polygon_area(uv) < 0.5 * (y1 - y0) * (x1 - x0):
+        roi_px = (y1 - y0) * (x1 - x0)
+        if roi_px > _BIG_ROI and (_polygon_area(uv) if clipped else area_l[f]) < 0.75 * roi_px:
             bands = _bands(uv, x0, x1, y0, y1)
         else:
             bands = [(x0, x1, y0, y1)]
@@ -349,15 +358,19 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
                     sub = own.mask[by0 - own.y0:by1 - own.y0, bx0 - own.x0:bx1 - own.x0]
                     np.bitwise_or(sub, m, out=sub)
                 # 1/w relative to the band's corner (float64 constant): no cancellation in float32
-                c0 = np.float32(q2 + q0 * bx0 + q1 * by0)
-                inv = (qx[f] * xs[:bw])[None, :] + (qy[f] * ys[:bh] + c0)[:, None]
+                c0 = q2 + q0 * bx0 + q1 * by0
+                inv = (xs[:bw] * qx_l[f])[None, :] + (ys[:bh] * qy_l[f] + np.float32(c0))[:, None]
                 zr = zb[by0:by1, bx0:bx1]
-                sel = sel & (inv > zr)
+                sel &= inv > zr
                 np.copyto(zr, inv, where=sel)
                 np.copyto(ids[by0:by1, bx0:bx1], oid, where=sel)
             imr = img[by0:by1, bx0:bx1]
-            # cv2.copyTo with a uint8 mask is ~40x faster than numpy's masked 3-channel copy.
+            # cv2.copyTo with a uint8 mask is ~40x faster than numpy's masked 3-channel copy
+            # on large areas; on small ones a boolean assignment is one call.
             if tex < 0:
+                if bh * bw < 2000:
+                    imr[sel] = flat[f]
+                    continue
                 src = np.empty((bh, bw, 3), np.uint8)
                 src[:] = flat[f]
             else:
@@ -365,7 +378,7 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
                 Hr[0] -= bx0 * Hr[2]
                 Hr[1] -= by0 * Hr[2]
                 tx = cv2.warpPerspective(textures[tex], Hr, (bw, bh), flags=interp_l[f], borderMode=cv2.BORDER_WRAP)
-                src = np.take(lut8, tx, axis=0)
+                src = cv2.applyColorMap(tx, lut8)  # a 256-entry RGB lookup, ~6x faster than np.take
             cv2.copyTo(src, sel.view(np.uint8), imr)
     for oid, fs in stacked.items():
         _draw_stacked(oid, fs, fv, X0, X1, Y0, Y1, P16, start_l, qx, qy, flat, xs, ys, img, zb, ids,
@@ -397,5 +410,10 @@ def _draw_stacked(oid, fs, fv, X0, X1, Y0, Y1, P16, start_l, qx, qy, flat, xs, y
     sel = binv > zr
     np.copyto(zr, binv, where=sel)
     np.copyto(ids[y0:y1, x0:x1], oid, where=sel)
-    col = np.take(flat[fs], best, axis=0)
+    if k <= 256:
+        lut = np.zeros((256, 1, 3), np.uint8)
+        lut[:k, 0] = flat[fs]
+        col = cv2.applyColorMap(best.astype(np.uint8), lut)
+    else:
+        col = np.take(flat[fs], best, axis=0)
     cv2.copyTo(col, sel.view(np.uint8), img[y0:y1, x0:x1])

@@ -138,7 +138,7 @@ def render_scene(scene: Scene, bank: TextureBank) -> StereoRender:
     gain = np.asarray(scene.light.white, np.float64) * scene.light.exposure
     polys = _shadow_polys(scene)
     # Level of detail: decals and small parts only for objects taller than LOD_PX pixels.
-    big = np.zeros(len(scene.objects) + 1, bool)
+    big = np.zeros(max([o.obj_id for o in scene.objects], default=0) + 1, bool)
     for o in scene.objects:
         big[o.obj_id] = cam.fy * o.dims[0] / max(o.location[2], 0.1) >= LOD_PX
     draw = ~faces.detail | big[faces.obj]

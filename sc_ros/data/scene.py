@@ -31,9 +31,12 @@ CLASS_DIMS = {
     "Cyclist": ((1.74, 0.60, 1.76), (0.09, 0.12, 0.18)),
 }
 LABELLED_CLASSES = tuple(CLASS_DIMS)
+# Camera pose against the ground: height N(1.65, 0.03) m, pitch/roll N(0, 0.3 / 0.2) degrees
+# clipped at these limits (vehicle dynamics, gentle slopes).
+MAX_PITCH_DEG, MAX_ROLL_DEG = 0.8, 0.6
 # Distance cuts (metres along the road) of ground and wall faces: each piece gets its own
 # texture mip level (texel size growing with distance, like the pixel footprint).
-_B_EDGES = (-3.0, 7.0, 14.0, 28.0, 56.0, 112.0, 224.0, 320.0)
+_B_EDGES = (-3.0, 7.0, 14.0, 28.0, 56.0, 112.0, 320.0)
 
 # Car paint colours (RGB 0..255) and how often they occur.
 _PAINTS = [((235, 235, 232), 0.22), ((22, 22, 25), 0.16), ((165, 168, 172), 0.18), ((95, 98, 104), 0.12),
@@ -115,7 +118,12 @@ class SceneObject:
 
     @property
     def labelled(self) -> bool:
-        return self.cls in LABELLED_CLASSES
+        return self.cls in LABELLED_CLASSES or self.cls == "Box"
+
+    @property
+    def label_type(self) -> str:
+        """KITTI type of the label ('Box' test objects are KITTI 'Misc')."""
+        return "Misc" if self.cls == "Box" else self.cls
 
 
 @dataclass
@@ -221,6 +229,7 @@ class _Placer:
     def __init__(self, rng, scene: Scene, templates: TemplateBank, bank: TextureBank, cfg: SceneConfig):
         self.rng, self.scene, self.templates, self.bank, self.cfg = rng, scene, templates, bank, cfg
         self.footprints: list[np.ndarray] = []
+        self.a_bounds = (-np.inf, np.inf)       # lateral room between the building lines
         cam = scene.camera
         self.P2 = np.concatenate([cam.P_left, cam.P_right])  # (6, 4)
 
@@ -254,6 +263,8 @@ class _Placer:
         if not self.visible(dims, loc, ry):
             return False
         fp = _footprint(a, b, theta, dims[2], dims[1], margin)
+        if fp[:, 0].min() < self.a_bounds[0] or fp[:, 0].max() > self.a_bounds[1]:
+            return False  # would reach into a building
         if self.footprints and _rects_overlap(fp, np.array(self.footprints)):
             return False
         if template is None:
@@ -311,13 +322,16 @@ class _Background:
 
     def __init__(self):
         self.polys, self.normals, self.mats, self.texs, self.axes, self.zbuf = [], [], [], [], [], []
+        self.keys: list[float] = []
         self.ramps: list[np.ndarray] = []
 
     def material(self, ramp) -> int:
         self.ramps.append(np.asarray(ramp, np.float64))
         return len(self.ramps) - 1
 
-    def add(self, pts, normal, mat, tex, e1, e2, origin, zbuf) -> None:
+    def add(self, pts, normal, mat, tex, e1, e2, origin, zbuf, key: float = np.inf) -> None:
+        """``key``: painter's order among walls (larger = painted earlier); ground has inf."""
+        self.keys.append(float(key))
         self.polys.append(np.asarray(pts, np.float64))
         self.normals.append(np.asarray(normal, np.float64))
         self.mats.append(mat)
@@ -326,6 +340,11 @@ class _Background:
         self.zbuf.append(zbuf)
 
     def build(self) -> FaceSet:
+        """Ground first (insertion order), then walls from far to near (painter's order)."""
+        order = sorted(range(len(self.polys)), key=lambda i: -self.keys[i])
+        for name in ("polys", "normals", "mats", "texs", "axes", "zbuf", "keys"):
+            vals = getattr(self, name)
+            setattr(self, name, [vals[i] for i in order])
         f = len(self.polys)
         return FaceSet(
             verts=np.concatenate(self.polys), start=np.cumsum([0] + [len(p) for p in self.polys]).astype(np.int64),
@@ -357,7 +376,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
         """A ground strip a0..a1 (road coordinates), split by distance into mip-levelled faces
         limited laterally to what the camera can see."""
         o = g.point(np.array(a0), np.array(u(0, 50.0)))
-        if tex < 0:
+        if bb0 >= _B_EDGES[-1]:
             pts = g.point(np.array([a0, a1, a1, a0]), np.array([bb0, bb0, bb1, bb1]))
             bg.add(pts, up, mat, -1, ea, eb, o, zbuf=False)
             return
@@ -370,6 +389,9 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
             if hi <= lo:
                 continue
             pts = g.point(np.array([lo, hi, hi, lo]), np.array([s0, s0, s1, s1]))
+            if tex < 0:
+                bg.add(pts, up, mat, -1, ea, eb, o, zbuf=False)
+                continue
             want = 0.025 * 2.0 ** max(k - 1, 0)
             _mip_face(bg, bank, pts, up, mat, tex, texel, ea, eb, o, False, want)
 
@@ -407,8 +429,15 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
         verge_fam = "gravel" if (kind == "city" or rng.random() < 0.3) else "grass"
         vcol = _col((95, 120, 60), u(0.7, 1.2)) if verge_fam == "grass" else _col((150, 140, 125), u(0.7, 1.1))
         vmat = bg.material(_ramp(vcol * 0.3, vcol * 1.5))
-        lo, hi = sorted((edge, edge + sgn * 500.0))
-        ground_quad(lo, hi, vmat, bank.pick(rng, verge_fam), 0.02)
+        vtex = bank.pick(rng, verge_fam)
+        # Textured verge up to just behind the building line; beyond it (seen only through gaps
+        # between buildings, far away) a flat ground of the verge's mean colour.
+        v_end = edge + sgn * (setback + 3.0)
+        lo, hi = sorted((edge, v_end))
+        ground_quad(lo, hi, vmat, vtex, 0.02)
+        mean_col = vcol * 0.3 + (vcol * 1.5 - vcol * 0.3) * bank.means[vtex] / 255.0
+        lo, hi = sorted((v_end, v_end + sgn * 500.0))
+        ground_quad(lo, hi, bg.material(_ramp(mean_col, mean_col)), -1, 1.0)
         info["verge"] = (edge, edge + sgn * setback)
         info["building"] = edge + sgn * setback
         info["kind"] = kind
@@ -450,7 +479,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
 
 
 def _mip_face(bg: _Background, bank: TextureBank, pts, normal, mat, base_tex: int, texel: float, e1u, e2u,
-              origin, zbuf: bool, want_texel: float) -> None:
+              origin, zbuf: bool, want_texel: float, key: float = np.inf) -> None:
     """Add a face textured with the mip level of ``base_tex`` closest to ``want_texel`` metres,
     its texture origin moved by whole periods so that the face's texel coordinates start near 0
     (in-range sampling is much faster than wrap-around). ``e1u``, ``e2u``: unit texture axes."""
@@ -464,14 +493,14 @@ def _mip_face(bg: _Background, bank: TextureBank, pts, normal, mat, base_tex: in
     s_min = float((rel @ e1u).min()) / (texel * sx)
     t_min = float((rel @ e2u).min()) / (texel * sy)
     o = origin + np.floor(s_min / px) * px * e1 + np.floor(t_min / py) * py * e2
-    bg.add(pts, normal, mat, idx, e1, e2, o, zbuf)
+    bg.add(pts, normal, mat, idx, e1, e2, o, zbuf, key)
 
 
 def _wall(bg: _Background, bank: TextureBank, g: Ground, a0, a1, b0, b1, height, facing, mat, tex, texel, rng,
           end=False):
     """A vertical wall from road point (a0, b0) to (a1, b1), ``height`` metres tall, facing
     ``facing`` along e_a (a facade) or along -e_b (``end``: facing the camera); split by distance
-    into mip-levelled faces."""
+    into mip-levelled faces, painted as background (see below)."""
     normal = (-g.e_b if facing < 0 else g.e_b) if end else g.e_a * facing
     upv = g.up * (height + 0.3)
     p0 = g.point(np.array(a0), np.array(b0)) + 0.3 * g.up  # sunk into the ground: no gap at the base
@@ -487,7 +516,10 @@ def _wall(bg: _Background, bank: TextureBank, g: Ground, a0, a1, b0, b1, height,
         pts = np.array([q0, q1, q1 + upv, q0 + upv])
         dist = max(float(b0 + c0 * (b1 - b0)), 1.0)
         want = 0.04 * max(dist / 14.0, 1.0)
-        _mip_face(bg, bank, pts, normal, mat, tex, texel, along, -g.up, o, True, want)
+        # Walls are painted (no depth test) far to near: along each side the segments are
+        # disjoint in b and objects stand inside the building lines, so a nearer wall can hide
+        # a farther one but never the reverse, and no wall ever hides an object.
+        _mip_face(bg, bank, pts, normal, mat, tex, texel, along, -g.up, o, False, want, key=dist)
 
 
 # ----------------------------------------------------------------------------- objects
@@ -610,13 +642,39 @@ def _lighting(rng) -> Lighting:
     )
 
 
+def make_object(rng: np.random.Generator, cls: str, dims, location, rotation_y: float, templates: TemplateBank,
+                bank: TextureBank, obj_id: int, template: M.Template | None = None) -> SceneObject:
+    """An object at an explicit KITTI pose (bottom centre ``location``, ``rotation_y``) with
+    ``dims`` (h, w, l). ``cls`` 'Box' uses a plain box model (it fills its 3D box exactly)."""
+    dims = np.asarray(dims, np.float64)
+    if template is None:
+        if cls == "Box":
+            template = M.box_template(dims, rng=rng)
+        else:
+            template = _match_template(rng, templates.for_class(cls), dims)
+    return SceneObject(cls, dims, np.asarray(location, np.float64), float(rotation_y), template,
+                       _object_ramps(rng, cls), bank.object_tex_map(rng), obj_id=obj_id)
+
+
+def object_scene(camera: StereoCamera, objects: list[SceneObject], camera_height: float = 1.65) -> Scene:
+    """A scene of just ``objects`` over a flat ground (no background faces), overcast light: for
+    checks of the renderer and the labels."""
+    up = np.array([0.0, -1.0, 0.0])
+    ground = Ground(up=up, height=camera_height, e_a=np.array([1.0, 0.0, 0.0]), e_b=np.array([0.0, 0.0, 1.0]))
+    light = Lighting(sun=np.array([0.0, -1.0, 0.0]), sun_k=0.2, ambient=0.8, sunny=False, white=np.ones(3),
+                     exposure=1.0, shadow_k=1.0, contact_k=0.7, noise_sd=0.0, blur_sigma=0.0, right_gain=1.0,
+                     sky_top=np.array([120.0, 150.0, 200.0]), sky_horizon=np.array([210.0, 215.0, 220.0]))
+    return Scene(camera=camera, ground=ground, light=light, background=FaceSet.empty(),
+                 bg_ramps=np.zeros((0, 2, 3)), objects=list(objects))
+
+
 def sample_scene(rng: np.random.Generator, camera: StereoCamera, bank: TextureBank, templates: TemplateBank,
                  cfg: SceneConfig | None = None) -> Scene:
     """Draw one street scene seen by ``camera`` (all randomness from ``rng``)."""
     cfg = cfg or SceneConfig()
     height = float(np.clip(rng.normal(1.65, 0.03), 1.55, 1.75))
-    pitch = np.radians(np.clip(rng.normal(0.0, 0.4), -1.2, 1.2))
-    roll = np.radians(np.clip(rng.normal(0.0, 0.3), -1.0, 1.0))
+    pitch = np.radians(np.clip(rng.normal(0.0, 0.3), -MAX_PITCH_DEG, MAX_PITCH_DEG))
+    roll = np.radians(np.clip(rng.normal(0.0, 0.2), -MAX_ROLL_DEG, MAX_ROLL_DEG))
     up = _rot_x(pitch) @ _rot_z(roll) @ np.array([0.0, -1.0, 0.0])
     psi = rng.normal(0.0, np.radians(3.0)) if rng.random() < 0.85 else rng.normal(0.0, np.radians(10.0))
     f0 = np.array([np.sin(psi), 0.0, np.cos(psi)])
@@ -627,5 +685,7 @@ def sample_scene(rng: np.random.Generator, camera: StereoCamera, bank: TextureBa
     scene = Scene(camera=camera, ground=ground, light=_lighting(rng), background=FaceSet.empty(),
                   bg_ramps=np.zeros((0, 2, 3)))
     lay = _layout(rng, scene, bank, templates, cfg)
-    _populate(rng, _Placer(rng, scene, templates, bank, cfg), lay, cfg)
+    placer = _Placer(rng, scene, templates, bank, cfg)
+    placer.a_bounds = (lay["sides"]["left"]["building"] + 0.3, lay["sides"]["right"]["building"] - 0.3)
+    _populate(rng, placer, lay, cfg)
     return scene

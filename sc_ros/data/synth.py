@@ -164,7 +164,7 @@ def make_labels(scene: S.Scene, left_ids: np.ndarray, silhouettes: dict[int, Sil
             continue
         occ = occlusion_level(vis / own, cfg.occlusion_thresholds)
         x, z = o.location[0], o.location[2]
-        labels.append(KittiLabel(o.cls, float(trunc[k]), occ, float(ry_to_alpha(o.rotation_y, x, z)), bbox,
+        labels.append(KittiLabel(o.label_type, float(trunc[k]), occ, float(ry_to_alpha(o.rotation_y, x, z)), bbox,
                                  o.dims.copy(), o.location.copy(), float(wrap_angle(o.rotation_y))))
         ids.append(o.obj_id)
         vis_l.append(vis)
@@ -177,16 +177,16 @@ def make_labels(scene: S.Scene, left_ids: np.ndarray, silhouettes: dict[int, Sil
     return labels, ids, vis_l, own_l
 
 
-def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> SynthFrame:
-    """Frame ``index`` of dataset ``seed`` (deterministic; see the module docstring)."""
+def resources(seed: int, config: SynthConfig | None = None) -> Resources:
+    """The dataset-wide assets (texture bank, models, noise pool, nominal camera) of ``seed``."""
     cfg = config or SynthConfig()
-    res = _resources(int(seed), cfg.width, cfg.height, float(cfg.calib_jitter if not cfg.calib_per_frame else 0.0))
-    cam = res.camera
-    if cfg.calib_per_frame and cfg.calib_jitter > 0:
-        cam = synth_camera(cfg.width, cfg.height, np.random.default_rng(np.random.SeedSequence([seed, index, 1])),
-                           cfg.calib_jitter)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
-    scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene)
+    return _resources(int(seed), cfg.width, cfg.height, float(cfg.calib_jitter if not cfg.calib_per_frame else 0.0))
+
+
+def frame_from_scene(scene: S.Scene, rng: np.random.Generator, res: Resources, image_id: str,
+                     config: SynthConfig | None = None) -> SynthFrame:
+    """Render ``scene`` (both views), add sensor effects and derive its labels."""
+    cfg = config or SynthConfig()
     rr = R.render_scene(scene, res.bank)
     L = scene.light
     if cfg.sensor_effects:
@@ -195,9 +195,22 @@ def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> 
     else:
         left, right = rr.left.image, rr.right.image
     labels, ids, vis, own = make_labels(scene, rr.left.ids, rr.left_silhouette, cfg)
-    sample = StereoSample(f"{index:06d}", left, right, cam, labels)
+    sample = StereoSample(image_id, left, right, scene.camera, labels)
     return SynthFrame(sample, scene, rr.left.ids, rr.right.ids, rr.left.inv_depth, rr.right.inv_depth,
                       rr.left.image, rr.right.image, ids, vis, own, rr.left_silhouette)
+
+
+def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> SynthFrame:
+    """Frame ``index`` of dataset ``seed`` (deterministic; see the module docstring)."""
+    cfg = config or SynthConfig()
+    res = resources(seed, cfg)
+    cam = res.camera
+    if cfg.calib_per_frame and cfg.calib_jitter > 0:
+        cam = synth_camera(cfg.width, cfg.height, np.random.default_rng(np.random.SeedSequence([seed, index, 1])),
+                           cfg.calib_jitter)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
+    scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene)
+    return frame_from_scene(scene, rng, res, f"{index:06d}", cfg)
 
 
 class SynthStereoSource:

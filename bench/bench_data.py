@@ -1,0 +1,64 @@
+"""Benchmark of the data layer: synthetic stereo frames per second on one core at 1242x375.
+
+Records (medians over frames; one core: OpenCV limited to one thread):
+- ``data.synth_frames_per_s``: in-memory generation (scene, both views, labels, sensor
+  effects), what on-the-fly training pays per frame; goal >= 20.
+- ``data.synth_write_frames_per_s``: generation plus writing the KITTI files (2 PNGs, label,
+  calib), the rate of ``sc-ros synth`` per worker process.
+- ``data.kitti_read_frames_per_s``: reading a written sample back (2 PNGs, label, calib).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+import time
+
+import cv2
+
+from bench.common import record, write_results
+from sc_ros.data.kitti import KittiObjectDataset, write_sample
+from sc_ros.data.synth import SynthStereoSource
+
+
+def main(n_frames: int = 40) -> list[dict]:
+    cv2.setNumThreads(1)
+    src = SynthStereoSource(seed=0, n_frames=n_frames + 1, width=1242, height=375)
+    src[n_frames]  # builds the dataset-wide texture / model bank (once per dataset)
+    gen = []
+    objs = []
+    for i in range(n_frames):
+        t0 = time.perf_counter()
+        s = src[i]
+        gen.append(time.perf_counter() - t0)
+        objs.append(sum(lab.type != "DontCare" for lab in s.labels))
+    with tempfile.TemporaryDirectory() as tmp:
+        wr = []
+        for i in range(n_frames // 2):
+            t0 = time.perf_counter()
+            write_sample(tmp, src[i])
+            wr.append(time.perf_counter() - t0)
+        ds = KittiObjectDataset(tmp, split=None, classes=None)
+        rd = []
+        for i in range(len(ds)):
+            t0 = time.perf_counter()
+            ds[i]
+            rd.append(time.perf_counter() - t0)
+    med = statistics.median(gen)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    recs = [
+        record("data.synth_frames_per_s", 1.0 / med, "frames/s", goal=20.0, better="higher",
+               median_ms=med * 1e3, p90_ms=sorted(gen)[int(0.9 * len(gen))] * 1e3, frames=n_frames,
+               width=1242, height=375, labelled_objects_per_frame=statistics.mean(objs), load_avg_1min=load),
+        record("data.synth_write_frames_per_s", 1.0 / statistics.median(wr), "frames/s", better="higher",
+               median_ms=statistics.median(wr) * 1e3, png_compression=1),
+        record("data.kitti_read_frames_per_s", 1.0 / statistics.median(rd), "frames/s", better="higher",
+               median_ms=statistics.median(rd) * 1e3),
+    ]
+    write_results("data", recs)
+    return recs
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,50 @@
+"""``sc-ros synth``: KITTI layout, split files, preview, bit-identical output for the same seed."""
+
+import json
+
+import numpy as np
+
+from sc_ros.cli import main
+from sc_ros.data.kitti import KittiObjectDataset, read_image, read_split
+
+
+def _files(root):
+    return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_synth_writes_kitti_layout_deterministically(tmp_path, capsys):
+    args = ["synth", "--frames", "4", "--seed", "9", "--width", "320", "--height", "96", "--val-fraction", "0.25"]
+    assert main(args + ["--out", str(tmp_path / "a"), "--preview", str(tmp_path / "prev.png")]) == 0
+    assert "wrote 4 frames" in capsys.readouterr().out
+    assert main(args + ["--out", str(tmp_path / "b"), "--workers", "2"]) == 0
+    a, b = _files(tmp_path / "a"), _files(tmp_path / "b")
+    assert a == b                                        # same seed: bit-identical files, any --workers
+    for sub in ("image_2", "image_3", "label_2", "calib"):
+        assert sorted(p.name for p in (tmp_path / "a" / "training" / sub).iterdir()) == \
+            [f"00000{i}.{'png' if sub.startswith('image') else 'txt'}" for i in range(4)]
+    train = read_split(tmp_path / "a" / "ImageSets" / "train.txt")
+    val = read_split(tmp_path / "a" / "ImageSets" / "val.txt")
+    assert len(train) == 3 and len(val) == 1 and sorted(train + val) == [f"00000{i}" for i in range(4)]
+    ds = KittiObjectDataset(tmp_path / "a", split="train", classes=None)
+    s = ds[0]
+    assert s.left.shape == (96, 320, 3) and abs(s.camera.fx - 721.5377 * 320 / 1242) < 1e-9
+    info = json.loads((tmp_path / "a" / "synth.json").read_text())
+    assert info["seed"] == 9 and info["labels"]["images"] == 4
+    prev = read_image(tmp_path / "prev.png")
+    assert prev.shape[1] == 2 * (320 + 4) and prev.std() > 10
+    # a different seed gives different images
+    assert main(["synth", "--frames", "1", "--seed", "10", "--width", "320", "--height", "96",
+                 "--out", str(tmp_path / "c")]) == 0
+    img_a = read_image(tmp_path / "a" / "training" / "image_2" / "000000.png")
+    assert not np.array_equal(img_a, read_image(tmp_path / "c" / "training" / "image_2" / "000000.png"))
+
+
+def test_synth_argument_errors(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path / "x"), "--frames", "0"]) == 2
+    assert "--frames must be >= 1" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "x"), "--val-fraction", "1.5"]) == 2
+    assert main(["synth", "--frames", "1", "--width", "160", "--height", "48", "--out", str(tmp_path / "y")]) == 0
+    assert main(["synth", "--frames", "1", "--width", "160", "--height", "48", "--out", str(tmp_path / "y")]) == 2
+    assert "already holds a dataset" in capsys.readouterr().err
+    assert main(["synth", "--frames", "1", "--width", "160", "--height", "48", "--out", str(tmp_path / "y"),
+                 "--force"]) == 0
