@@ -7,7 +7,7 @@ import torch
 from sc_ros.model.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from sc_ros.model.config import ConfigError, ModelConfig
 from sc_ros.model.heads import activate
-from sc_ros.model.infer import Predictor, select_precision
+from sc_ros.model.infer import Predictor, fold_batchnorm, select_precision
 from sc_ros.model.network import StereoCenterNet, images_to_tensor
 from sc_ros.model.resnet import PretrainedError, ResNet18
 
@@ -159,8 +159,8 @@ def test_predictor_fp32_is_exact_and_plan_selection():
     pred = Predictor(model, cfg, precision="fp32")
     assert pred.plan.dtype is None
     got = pred.forward(left, right)
-    for k in want:
-        torch.testing.assert_close(got[k], want[k], atol=0, rtol=0)
+    for k in want:  # BatchNorm is folded into the convs: equal up to float rounding
+        torch.testing.assert_close(got[k], want[k], atol=1e-5, rtol=1e-5)
     l8 = left[0].permute(1, 2, 0).numpy().astype(np.uint8)
     r8 = right[0].permute(1, 2, 0).numpy().astype(np.uint8)
     dets = pred.predict(l8, r8, center_threshold=0.0)
@@ -169,3 +169,22 @@ def test_predictor_fp32_is_exact_and_plan_selection():
     assert select_precision("fp32").dtype is None
     with pytest.raises(ValueError, match="precision"):
         select_precision("fp16")
+
+
+@pytest.mark.parametrize("backbone", ["resnet18", "dla34"])
+def test_batchnorm_folding_is_exact(backbone):
+    torch.manual_seed(6)
+    model = StereoCenterNet(ModelConfig(backbone=backbone, input_width=W, input_height=H))
+    model.train()
+    with torch.no_grad():  # non-trivial running statistics
+        for s in range(3):
+            model(*_inputs(10 + s, b=2))
+    model.eval()
+    folded = fold_batchnorm(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # original untouched
+    left, right = _inputs(20)
+    with torch.no_grad():
+        a, b = model(left, right), folded(left, right)
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], atol=1e-5, rtol=1e-4)

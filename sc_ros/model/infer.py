@@ -103,7 +103,8 @@ class Predictor:
         self.plan = select_precision(precision, device)
         self.cfg = cfg
         fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
-        self.model = model.to(self.plan.device).to(memory_format=fmt).eval()
+        # The network runs with BatchNorm folded into the convs (a copy; ``model`` is unchanged).
+        self.model = fold_batchnorm(model.to(self.plan.device)).to(memory_format=fmt)
         self._run = self.model
         self._input_dtype = torch.float32
         if compile:
@@ -156,3 +157,50 @@ class Predictor:
         right = images_to_tensor(rights if not isinstance(rights, np.ndarray) or rights.ndim == 4 else [rights])
         out = self.forward(left, right)
         return decode(out, self.cfg, center_threshold=center_threshold, vertex_threshold=vertex_threshold)
+
+
+def fold_batchnorm(model: torch.nn.Module) -> torch.nn.Module:
+    """An inference copy of ``model`` with every BatchNorm folded into the conv before it.
+
+    Eval-mode BN is an affine map per channel, so ``bn(conv(x)) = conv'(x)`` with scaled
+    weights and a bias; this removes one full pass over each activation map. Pairs found:
+    ``convN``/``bnN`` and ``conv``/``bn`` attributes of one module, ``Sequential`` runs
+    ``[Conv2d, BatchNorm2d, ...]``, and the DCN block's ``conv``/``actf[0]``. The original
+    model is left untouched (its state dict stays loadable).
+    """
+    import copy
+
+    from torch import nn
+    from torch.nn.utils.fusion import fuse_conv_bn_weights
+
+    from .dcn import ModulatedDeformConv2d
+
+    m = copy.deepcopy(model).eval()
+
+    def fold(conv, bn) -> bool:
+        if not isinstance(bn, nn.BatchNorm2d) or not isinstance(conv, (nn.Conv2d, ModulatedDeformConv2d)):
+            return False
+        if isinstance(conv, nn.Conv2d) and conv.groups != 1 and conv.groups != conv.out_channels:
+            return False
+        w, b = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var, bn.eps,
+                                    bn.weight, bn.bias)
+        conv.weight = nn.Parameter(w.detach(), requires_grad=False)
+        conv.bias = nn.Parameter(b.detach(), requires_grad=False)
+        return True
+
+    for mod in list(m.modules()):
+        if isinstance(mod, nn.Sequential):
+            for i in range(len(mod) - 1):
+                if fold(mod[i], mod[i + 1]):
+                    mod[i + 1] = nn.Identity()
+            continue
+        names = dict(mod.named_children())
+        for cname, child in names.items():
+            if not isinstance(child, (nn.Conv2d, ModulatedDeformConv2d)):
+                continue
+            bname = "bn" + cname[4:] if cname.startswith("conv") else None
+            if bname in names and fold(child, names[bname]):
+                setattr(mod, bname, nn.Identity())
+            elif cname == "conv" and isinstance(names.get("actf"), nn.Sequential) and fold(child, names["actf"][0]):
+                names["actf"][0] = nn.Identity()
+    return m
