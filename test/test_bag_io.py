@@ -93,3 +93,57 @@ def test_writer_is_atomic(tmp_path):
     assert not (tmp_path / "out").exists() and list(tmp_path.iterdir()) == []
     with pytest.raises(BagError, match="exists already"):
         AtomicBagWriter(write_stereo_bag(tmp_path / "b", frames=1), jazzy_typestore())
+
+
+def _msg_dict(msg):
+    """A rosbags message as plain dicts/lists (what mcap_ros2's encoder takes)."""
+    if hasattr(msg, "__dataclass_fields__"):
+        return {k: _msg_dict(getattr(msg, k)) for k in msg.__dataclass_fields__ if k != "__msgtype__"}
+    if isinstance(msg, np.ndarray):
+        return msg.tobytes() if msg.dtype == np.uint8 else msg.tolist()
+    if isinstance(msg, list):
+        return [_msg_dict(m) for m in msg]
+    return msg
+
+
+def test_bags_from_other_writers_sqlite3_and_mcap_ros2(tmp_path):
+    """A sqlite3 rosbag2 (rosbags writer) and a bare zstd-chunked MCAP written by the independent
+    mcap_ros2 writer are read like our own recordings, also when the MCAP is cut off."""
+    from mcap_ros2.writer import Writer as McapRos2Writer
+    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2.enums import StoragePlugin
+
+    src = write_stereo_bag(tmp_path / "src", frames=30)
+    store = jazzy_typestore()
+    with BagReader(src) as r:
+        msgs = list(r.messages())
+    sq = Writer(tmp_path / "sqlite_bag", version=8, storage_plugin=StoragePlugin.SQLITE3)
+    sq.open()
+    conns = {}
+    for m in msgs:
+        if m.topic not in conns:
+            conns[m.topic] = sq.add_connection(m.topic, m.msgtype, typestore=store)
+        sq.write(conns[m.topic], m.log_time, m.data)
+    sq.close()
+    settings = BagSettings(dict(PRESETS["default"]))
+    with BagReader(tmp_path / "sqlite_bag") as r:
+        assert sum(len(s) for _, s, _ in stereo_sets(r, settings)) == 30
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as fh:
+        w = McapRos2Writer(fh, chunk_size=200_000)
+        schemas = {}
+        for m in msgs:
+            if m.msgtype not in schemas:
+                schemas[m.msgtype] = w.register_msgdef(m.msgtype, store.generate_msgdef(m.msgtype, ros_version=2)[0])
+            w.write_message(m.topic, schemas[m.msgtype], _msg_dict(store.deserialize_cdr(m.data, m.msgtype)),
+                            log_time=m.log_time, publish_time=m.log_time)
+        w.finish()
+    with BagReader(path) as r:
+        assert not r.report.recovered
+        assert sum(len(s) for _, s, _ in stereo_sets(r, settings)) == 30
+    cut = tmp_path / "other_cut.mcap"
+    cut.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.75)])
+    with BagReader(cut) as r:
+        n = sum(len(s) for _, s, _ in stereo_sets(r, settings))
+        assert r.report.recovered and 1 <= n < 30  # whole zstd chunks before the cut survive
