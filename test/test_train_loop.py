@@ -14,6 +14,7 @@ from sc_ros import train
 from sc_ros.geometry import box3d
 from sc_ros.geometry.camera import kitti_like_camera
 from sc_ros.model.checkpoint import load_model, read_checkpoint
+from sc_ros.model.config import ModelConfig
 
 torch.set_num_threads(2)
 
@@ -78,9 +79,16 @@ def config(tmp_path, **train_kw):
 
 
 def test_overfit_few_frames(tmp_path):
-    """The loss on 2 frames falls at least 10x within 45 CPU steps (fixed loss weights)."""
+    """The loss on 2 frames of the synthetic generator falls at least 10x within 45 CPU
+    steps (fixed loss weights; about 33 steps are needed)."""
+    from sc_ros.data.synth import SynthStereoSource
+
     cfg = config(tmp_path, lr=1e-3, loss_weighting="fixed", max_steps=45, grad_clip=10.0)
-    tr = train.Trainer(cfg, source=BoxSource(2, 256, 96), augment=False, quiet=True)
+    cfg["model"].update(input_width=320, input_height=96)
+    cfg["data"]["cache"] = True
+    src = SynthStereoSource(seed=5, n_frames=2, width=310, height=94)
+    assert sum(len([lb for lb in src[i].labels if lb.type == "Car"]) for i in range(2)) >= 4
+    tr = train.Trainer(cfg, source=src, augment=train.PadOnly(ModelConfig(**cfg["model"])), quiet=True)
     losses = []
     it = iter(tr.loader())
     for _ in range(45):
@@ -158,8 +166,6 @@ def test_config_errors(tmp_path):
 
 def test_shipped_configs_load():
     from pathlib import Path
-
-    from sc_ros.model.config import ModelConfig
 
     files = sorted((Path(__file__).resolve().parents[1] / "config" / "train").glob("*.yaml"))
     assert {f.stem for f in files} >= {"r18_cpu_small", "r18_paper", "dla34_paper"}
