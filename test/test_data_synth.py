@@ -80,7 +80,7 @@ def test_vehicle_left_right_edges_match_projected_box(res, frames):
 
 
 def test_occlusion_levels_follow_visible_fraction(res, frames):
-    assert [occlusion_level(v) for v in (1.0, 0.91, 0.89, 0.61, 0.59, 0.26, 0.24, 0.0)] == [0, 0, 1, 1, 2, 2, 3, 3]
+    assert [occlusion_level(v) for v in (1.0, 0.91, 0.89, 0.51, 0.49, 0.11, 0.09, 0.0)] == [0, 0, 1, 1, 2, 2, 3, 3]
     seen = set()
     checked = 0
     for fr in frames[:6]:

@@ -86,6 +86,15 @@ class FaceSet:
             detail=np.concatenate([p.detail for p in parts]),
         )
 
+    def subset(self, idx: np.ndarray) -> FaceSet:
+        """The faces ``idx`` (in that order)."""
+        idx = np.asarray(idx, np.int64)
+        counts = self.start[idx + 1] - self.start[idx]
+        new_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        vidx = np.repeat(self.start[idx] - new_start[:-1], counts) + np.arange(int(new_start[-1]))
+        return FaceSet(self.verts[vidx], new_start, self.normal[idx], self.obj[idx], self.mat[idx], self.tex[idx],
+                       self.tex_axes[idx], self.shade[idx], self.zbuf[idx], self.convex[idx], self.detail[idx])
+
     @staticmethod
     def empty() -> FaceSet:
         return FaceSet(np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros((0, 3)), np.zeros(0, np.int32),
@@ -165,8 +174,10 @@ def _polygon_area(uv: np.ndarray) -> float:
 
 def _bands(uv: np.ndarray, x0: int, x1: int, y0: int, y1: int) -> list[tuple[int, int, int, int]]:
     """Row bands (x0, x1, y0, y1) covering a convex polygon ``uv`` (k, 2) within the rectangle,
-    each with the polygon's column range over its rows (+1 px margin for the rasteriser)."""
-    edges_y = np.arange(y0, y1 + _BAND, _BAND, dtype=np.float64)
+    each with the polygon's column range over its rows (+1 px margin for the rasteriser). Bands
+    are ``_BAND`` rows or more: at most ``_MAX_BANDS`` per polygon (each costs a few calls)."""
+    step = max(_BAND, -(-(y1 - y0) // _MAX_BANDS))
+    edges_y = np.arange(y0, y1 + step, step, dtype=np.float64)
     edges_y[-1] = min(edges_y[-1], y1)
     ya, yb = edges_y[:-1] - 0.5, edges_y[1:] + 0.5
     p, q = uv, np.roll(uv, -1, axis=0)
@@ -193,6 +204,7 @@ def _bands(uv: np.ndarray, x0: int, x1: int, y0: int, y1: int) -> list[tuple[int
 
 _RAMP_T = np.linspace(0.0, 1.0, 256)[:, None]
 _BAND = 16          # rows per band when a large face's bounding box is mostly empty
+_MAX_BANDS = 10
 _BIG_ROI = 12000    # pixels: faces with a larger bounding box are considered for banding
 _TINY = 400         # pixels: faces with a smaller bounding box are drawn in a flat colour
 _NEAREST_BEYOND = 12.0  # metres: faces wholly beyond this depth sample textures with nearest neighbour
@@ -233,18 +245,31 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
     zb = np.zeros((height, width), np.float32)
     ids = np.zeros((height, width), np.int16)
     nf = faces.n_faces
-    fv = _FaceView(faces, P, width, height) if nf else None
     keep = np.zeros(nf, bool)
     if nf:
-        wmax = np.maximum.reduceat(fv.w, faces.start[:-1])
-        keep = fv.front & (fv.umax >= -0.5) & (fv.umin <= width - 0.5) & (fv.vmax >= -0.5) & \
-            (fv.vmin <= height - 0.5) & (wmax > NEAR)
+        # Cull first (back faces, off-image, behind the cameras, level of detail), then set up
+        # only the faces that remain.
+        h = faces.verts @ P[:, :3].T + P[:, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = h[:, :2] / h[:, 2:3]
+        s0 = faces.start[:-1]
+        C = camera_centre(P)
+        front = np.einsum("ij,ij->i", faces.normal, C[None, :] - faces.verts[s0]) > 1e-9
+        wmax = np.maximum.reduceat(h[:, 2], s0)
+        u, v = uv[:, 0], uv[:, 1]
+        keep = front & (wmax > NEAR) & (np.maximum.reduceat(u, s0) >= -0.5) & \
+            (np.minimum.reduceat(u, s0) <= width - 0.5) & (np.maximum.reduceat(v, s0) >= -0.5) & \
+            (np.minimum.reduceat(v, s0) <= height - 0.5)
         if draw is not None:
             keep &= draw
     if not keep.any():
         if after_background is not None:
             after_background(img)
         return ViewBuffers(img, zb, ids)
+    faces = faces.subset(np.flatnonzero(keep))
+    nf = faces.n_faces
+    keep = np.ones(nf, bool)
+    fv = _FaceView(faces, P, width, height)
     xs = np.arange(width, dtype=np.float32)
     ys = np.arange(height, dtype=np.float32)
     with np.errstate(invalid="ignore"):
@@ -307,6 +332,9 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
     cross = uvc[:, 0] * uvc[nxt, 1] - uvc[nxt, 0] * uvc[:, 1]
     area_l = (0.5 * np.abs(np.add.reduceat(cross, s0))).tolist()
     qx_l, qy_l = qx.tolist(), qy.tolist()
+    mat_l, shade_l = faces.mat.tolist(), faces.shade.tolist()
+    vertical_l = (np.abs(faces.normal[:, 1]) < 0.3).tolist()
+    lut_cache: dict[tuple[int, float], np.ndarray] = {}
     for rank, f in enumerate(order.tolist() + [-1]):
         if rank == n_bg and after_background is not None:
             after_background(img)
@@ -333,13 +361,20 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
             continue
         oid, zbuf, tex = obj_l[f], zb_l[f], tex_l[f]
         if tex >= 0:
-            lut8 = np.minimum((A[f] + (B[f] - A[f]) * _RAMP_T) * k_face[f], 255.0).astype(np.uint8)[:, None, :]
+            key = (mat_l[f], shade_l[f])          # e.g. the distance pieces of one ground strip
+            lut8 = lut_cache.get(key)
+            if lut8 is None:
+                lut8 = lut_cache[key] = np.minimum((A[f] + (B[f] - A[f]) * _RAMP_T) * k_face[f],
+                                                   255.0).astype(np.uint8)[:, None, :]
             Hf = fv.H[f]
         # Large, mostly empty rectangles (long thin ground strips) are processed in row bands
         # whose column ranges come from the polygon itself.
         roi_px = (y1 - y0) * (x1 - x0)
         if roi_px > _BIG_ROI and (_polygon_area(uv) if clipped else area_l[f]) < 0.75 * roi_px:
-            bands = _bands(uv, x0, x1, y0, y1)
+            if vertical_l[f]:    # walls: column bands fit their vertical edges
+                bands = [(a0, a1, b0, b1) for b0, b1, a0, a1 in _bands(uv[:, ::-1], y0, y1, x0, x1)]
+            else:
+                bands = _bands(uv, x0, x1, y0, y1)
         else:
             bands = [(x0, x1, y0, y1)]
         q0, q1, q2 = qf_l[f]

@@ -108,22 +108,28 @@ def _shadow_polys(scene: Scene) -> list[tuple[np.ndarray, float]]:
 def _shadow_painter(polys, P: np.ndarray, width: int, height: int):
     """Darken the ground inside the shadow polygons (after the ground, before anything else)."""
     def paint(img: np.ndarray) -> None:
+        if not polys:
+            return
+        sizes = [len(p) for p, _ in polys]
+        h = np.concatenate([p for p, _ in polys]) @ P[:, :3].T + P[:, 3]
+        ok_pt = h[:, 2] >= 0.3
+        uv = np.round(h[:, :2] / np.where(ok_pt, h[:, 2], 1.0)[:, None] * 16).astype(np.int64)
         groups: dict[float, list[np.ndarray]] = {}
-        for poly, k in polys:
-            h = poly @ P[:, :3].T + P[:, 3]
-            if np.any(h[:, 2] < 0.3):
-                continue
-            groups.setdefault(k, []).append(h[:, :2] / h[:, 2:3])
-        for k_val, uvs in groups.items():
-            allp = np.concatenate(uvs)
+        start = 0
+        for (_, k), n in zip(polys, sizes):
+            if ok_pt[start:start + n].all():
+                groups.setdefault(k, []).append(uv[start:start + n])
+            start += n
+        for k_val, pts in groups.items():
+            allp = np.concatenate(pts) / 16.0
             x0, y0 = max(int(np.floor(allp[:, 0].min())), 0), max(int(np.floor(allp[:, 1].min())), 0)
             x1 = min(int(np.ceil(allp[:, 0].max())) + 1, width)
             y1 = min(int(np.ceil(allp[:, 1].max())) + 1, height)
             if x1 <= x0 or y1 <= y0:
                 continue
             mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            for uv in uvs:
-                cv2.fillConvexPoly(mask, np.round((uv - (x0, y0)) * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+            off = np.array([x0 * 16, y0 * 16])
+            cv2.fillPoly(mask, [(p - off).astype(np.int32) for p in pts], 1, cv2.LINE_8, 4)
             roi = img[y0:y1, x0:x1]
             table = np.round(np.arange(256) * k_val).astype(np.uint8)
             cv2.copyTo(cv2.LUT(roi, table), mask, roi)
@@ -156,7 +162,8 @@ def finish_image(img: np.ndarray, rng: np.random.Generator, pool: np.ndarray, no
                  blur_sigma: float, gain: float) -> np.ndarray:
     """Optics blur, gain and additive Gaussian sensor noise (std ``noise_sd`` grey levels)."""
     if blur_sigma > 0.05:
-        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+        k = 3 if blur_sigma < 0.6 else 5        # the kernel OpenCV would pick is wider than needed
+        img = cv2.GaussianBlur(img, (k, k), blur_sigma)
     n = img.size
     off = int(rng.integers(0, pool.size - n))
     noise = pool[off:off + n].reshape(img.shape)

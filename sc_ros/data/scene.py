@@ -53,13 +53,13 @@ class SceneConfig:
     max_depth: float = 70.0
     dontcare_depth: float = 110.0   # objects up to this depth are placed; beyond max_depth -> DontCare
     traffic_density: float = 1.0    # scales moving-lane traffic
-    parking_prob: float = 0.55      # per side: on-street parking strip
+    parking_prob: float = 0.45      # per side: on-street parking strip
     pedestrian_rate: float = 1.0    # scales pedestrian counts
     cyclist_prob: float = 0.3       # frame has cyclists
     van_fraction: float = 0.1       # share of vehicles that are vans
     random_yaw_cars: float = 0.6    # expected cars with any yaw (crossing, turning)
     clutter: float = 1.0            # scales trees, poles, bins
-    far_keep: float = 0.35          # share of objects kept beyond max_depth
+    far_keep: float = 0.4           # share of objects kept at and beyond max_depth (1 at 40 m)
 
 
 @dataclass
@@ -256,8 +256,10 @@ class _Placer:
             return False
         if cls in LABELLED_CLASSES and loc[2] < self.cfg.min_depth:
             return False
-        # Beyond the labelled range objects only become DontCare regions: thin them out.
-        if loc[2] > self.cfg.max_depth and rng.random() > self.cfg.far_keep:
+        # Thin out distant objects: beyond 40 m the kept share falls linearly to far_keep at
+        # max_depth (KITTI has few labelled objects that far); beyond it they are DontCare.
+        keep = 1.0 - (1.0 - self.cfg.far_keep) * np.clip((loc[2] - 40.0) / (self.cfg.max_depth - 40.0), 0.0, 1.0)
+        if rng.random() > keep:
             return False
         ry = float(g.heading_to_ry(theta))
         if not self.visible(dims, loc, ry):
@@ -535,11 +537,11 @@ def _populate(rng, placer: _Placer, lay: dict, cfg: SceneConfig) -> None:
     # Moving traffic, lane by lane (right-hand traffic: the left half of the lanes is oncoming).
     for k in range(n):
         oncoming = k < n // 2 if n > 1 else False
-        if rng.random() < 0.3:
+        if rng.random() < 0.35:
             continue
         a_c = a_left + (k + 0.5) * lw
         b = u(2.0, 14.0) if k == lay["ego"] else u(-4.0, 12.0)
-        mean_gap = 22.0 / max(cfg.traffic_density, 1e-3)
+        mean_gap = 30.0 / max(cfg.traffic_density, 1e-3)
         while b < far:
             cls = vehicle_class()
             dims = _sample_dims(rng, cls)
@@ -554,7 +556,7 @@ def _populate(rng, placer: _Placer, lay: dict, cfg: SceneConfig) -> None:
         a_c, pw = info["parking"]
         b = u(-6.0, 6.0)
         flip = rng.random() < (0.8 if sgn < 0 else 0.1)
-        fill = u(0.3, 1.0)            # how full this street's parking is
+        fill = u(0.1, 0.75)           # how full this street's parking is
         while b < far:
             if rng.random() > fill:
                 b += u(4.0, 12.0)
@@ -563,16 +565,16 @@ def _populate(rng, placer: _Placer, lay: dict, cfg: SceneConfig) -> None:
             dims = _sample_dims(rng, cls)
             theta = (np.pi if flip else 0.0) + rng.normal(0.0, 0.05)
             placer.add(cls, a_c + sgn * rng.normal(0.0, 0.12), b + dims[2] / 2, theta, dims=dims, margin=0.15)
-            b += dims[2] + u(0.5, 2.5)
+            b += dims[2] + u(0.8, 4.0)
     # A few cars at any yaw (crossing, turning, driveways).
     for _ in range(rng.poisson(cfg.random_yaw_cars)):
         cls = vehicle_class()
         placer.add(cls, u(a_left - 4.0, a_left + n * lw + 4.0), u(6.0, 60.0), u(-np.pi, np.pi))
     # Pedestrians on the sidewalks, sometimes in groups, sometimes crossing.
-    busy = rng.random() < 0.25
+    busy = rng.random() < 0.15
     for side in ("left", "right"):
         s0, s1 = sorted(lay["sides"][side]["sidewalk"])
-        lam = (5.0 if busy else 0.35) * cfg.pedestrian_rate
+        lam = (3.0 if busy else 0.25) * cfg.pedestrian_rate
         for _ in range(rng.poisson(lam)):
             b = u(4.0, 60.0)
             group = 1 + (rng.poisson(1.2) if rng.random() < 0.4 else 0)

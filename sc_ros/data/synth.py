@@ -11,9 +11,9 @@ Labels follow the KITTI definitions, computed from the scene and the rendered le
 - ``truncated``: fraction of the unclipped projected box's area outside the image;
 - ``occluded``: from the object's visible fraction ``v`` = (its pixels in the final left
   image) / (its own silhouette inside the image when drawn alone): occluded share
-  ``1 - v`` < 0.10 -> 0 (fully visible), < 0.40 -> 1 (partly), < 0.75 -> 2 (largely), else 3
-  (``OCCLUSION_THRESHOLDS``; the KITTI devkit names level 3 "unknown", used here for objects
-  that are mostly hidden);
+  ``1 - v`` < 0.10 -> 0 (fully visible), < 0.50 -> 1 (partly occluded), < 0.90 -> 2 (largely
+  occluded: more than half hidden), else 3 (``OCCLUSION_THRESHOLDS``; the KITTI devkit calls
+  level 3 "unknown": used here for objects of which only a sliver is visible);
 - ``alpha``: ``rotation_y - atan2(x, z)`` (``geometry.box3d.ry_to_alpha``);
 - objects beyond ``max_depth`` (70 m) or shorter than ``min_height_px`` become ``DontCare``
   regions (bbox only, other fields at KITTI's DontCare values); objects with fewer than
@@ -38,7 +38,7 @@ from sc_ros.geometry.box3d import box2d_from_box3d, clip_boxes, corners, ry_to_a
 from sc_ros.geometry.camera import KITTI_P2, KITTI_P3, StereoCamera
 
 BANK_STREAM = 0x5C0B  # SeedSequence entropy word of the dataset-wide bank (not a frame index)
-OCCLUSION_THRESHOLDS = (0.10, 0.40, 0.75)
+OCCLUSION_THRESHOLDS = (0.10, 0.50, 0.90)
 KITTI_WIDTH, KITTI_HEIGHT = 1242, 375
 
 
