@@ -29,8 +29,8 @@ train:
   loss_weighting: uncertainty
   precision: auto       # bf16 autocast + channels_last where the CPU has bf16 units
   threads: 2
-  num_workers: 0        # 2 cores: rendering in a worker process preempts a compute thread and
-                        # stalls both (measured 2.3 s/step vs ~1.3); frames are cached after epoch 1
+  num_workers: 0        # 2 cores: a worker process rendering frames preempts a compute thread and
+                        # stalls both (2.3 s/step measured; ~1.1 s compute alone); frames cached after epoch 1
   log_every: 25
   checkpoint_every: 250
   val_every: 500
