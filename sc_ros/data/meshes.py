@@ -328,7 +328,7 @@ def pedestrian_template(rng: np.random.Generator) -> Template:
     mesh.verts[:, 2] -= (lo[2] + hi[2]) / 2
     mesh.tex_axes[:, 0, 2] -= (lo[0] + hi[0]) / 2
     mesh.tex_axes[:, 2, 2] -= (lo[2] + hi[2]) / 2
-    dims = np.array([hi[1] * 0 - lo[1], hi[2] - lo[2], hi[0] - lo[0]])
+    dims = np.array([-lo[1], hi[2] - lo[2], hi[0] - lo[0]])
     return Template(mesh, dims, "pedestrian")
 
 

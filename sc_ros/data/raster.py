@@ -144,9 +144,7 @@ class _FaceView:
         with np.errstate(divide="ignore", invalid="ignore"):
             self.uv = h[:, :2] / h[:, 2:3]
         s = faces.start[:-1]
-        C = camera_centre(P)
         v0 = faces.verts[s]
-        self.front = np.einsum("ij,ij->i", faces.normal, C[None, :] - v0) > 1e-9
         self.wmin = np.minimum.reduceat(self.w, s) if s.size else np.zeros(0)
         self.umin = np.minimum.reduceat(self.uv[:, 0], s) if s.size else np.zeros(0)
         self.umax = np.maximum.reduceat(self.uv[:, 0], s) if s.size else np.zeros(0)

@@ -16,7 +16,7 @@ import numpy as np
 
 from sc_ros.data import meshes as M
 from sc_ros.data.raster import FaceSet, Silhouette, ViewBuffers, render_view
-from sc_ros.data.scene import Scene, SceneObject
+from sc_ros.data.scene import Scene
 from sc_ros.data.textures import TextureBank
 from sc_ros.geometry.box3d import corners
 
@@ -169,7 +169,3 @@ def finish_image(img: np.ndarray, rng: np.random.Generator, pool: np.ndarray, no
     noise = pool[off:off + n].reshape(img.shape)
     beta = noise_sd / _NOISE_SD
     return cv2.addWeighted(img, gain, noise, beta, -128.0 * beta)
-
-
-def object_table(scene: Scene) -> dict[int, SceneObject]:
-    return {o.obj_id: o for o in scene.objects}

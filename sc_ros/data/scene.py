@@ -13,6 +13,7 @@ margin), and are only kept if they can appear in at least one of the two images.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,7 +59,7 @@ class SceneConfig:
     cyclist_prob: float = 0.3       # frame has cyclists
     van_fraction: float = 0.1       # share of vehicles that are vans
     random_yaw_cars: float = 0.6    # expected cars with any yaw (crossing, turning)
-    clutter: float = 1.0            # scales trees, poles, bins
+    clutter: float = 1.0            # scales trees and poles
     far_keep: float = 0.4           # share of objects kept at and beyond max_depth (1 at 40 m)
 
 
@@ -338,7 +339,7 @@ class _Background:
         self.normals.append(np.asarray(normal, np.float64))
         self.mats.append(mat)
         self.texs.append(tex)
-        self.axes.append(np.stack([e1, e2, origin], axis=1))
+        self.axes.append(np.array([e1, e2, origin]).T)
         self.zbuf.append(zbuf)
 
     def build(self) -> FaceSet:
@@ -403,6 +404,10 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
     ground_quad(-600, 600, far, -1, 1.0, bb0=b1 - 1.0, bb1=b_far)
     ground_quad(a_left, a_right, asphalt, road.tile, road.texel)
     sides = {}
+    # A far skyline across the road; side buildings end before it (painter's order stays exact).
+    skyline = rng.random() < 0.7
+    sky_dist = u(150.0, 260.0)
+    b_build_end = min(200.0, sky_dist - 5.0) if skyline else 200.0
     for side, sgn in (("left", -1.0), ("right", 1.0)):
         edge = a_left if sgn < 0 else a_right
         info = {"edge": edge}
@@ -447,8 +452,8 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
         # Buildings: facade segments parallel to the road, with the near side wall.
         p_build = {"city": 0.95, "residential": 0.8, "open": 0.25}[kind]
         b = u(-5.0, 15.0)
-        while b < 200.0:
-            length = u(8.0, 45.0) if kind != "open" else u(15.0, 60.0)
+        while b < b_build_end:
+            length = min(u(8.0, 45.0) if kind != "open" else u(15.0, 60.0), b_build_end - b)
             if rng.random() < p_build:
                 a_f = info["building"] + sgn * (u(0.0, 1.5) if kind == "city" else u(0.0, 6.0))
                 height = {"city": u(8.0, 25.0), "residential": u(5.0, 10.0), "open": u(4.0, 9.0)}[kind]
@@ -465,8 +470,8 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
                 depth = u(8.0, 20.0)
                 _wall(bg, bank, g, a_f, a_f + sgn * depth, b, b, height, -1.0, mat, tex, texel, rng, end=True)
             b += length + (u(0.0, 4.0) if kind == "city" else u(3.0, 25.0))
-    if rng.random() < 0.7:  # far skyline across the road
-        dist = u(150.0, 260.0)
+    if skyline:
+        dist = sky_dist
         fam = "facade" if kind == "city" else ("hedge" if rng.random() < 0.6 else "facade")
         wall = _col(_WALLS[int(rng.integers(0, len(_WALLS)))], u(0.6, 0.9))
         if fam == "hedge":
@@ -486,16 +491,16 @@ def _mip_face(bg: _Background, bank: TextureBank, pts, normal, mat, base_tex: in
     its texture origin moved by whole periods so that the face's texel coordinates start near 0
     (in-range sampling is much faster than wrap-around). ``e1u``, ``e2u``: unit texture axes."""
     ids = bank.mip.get(base_tex, [base_tex])
-    level = int(np.clip(np.round(np.log2(max(want_texel, 1e-6) / texel)), 0, len(ids) - 1))
+    level = min(max(int(round(math.log2(max(want_texel, 1e-6) / texel))), 0), len(ids) - 1)
     idx = ids[level]
     sx, sy = bank.scale[idx]
     px, py = bank.period[idx]
     e1, e2 = e1u * (texel * sx), e2u * (texel * sy)
     rel = np.asarray(pts) - origin
-    s_min = float((rel @ e1u).min()) / (texel * sx)
-    t_min = float((rel @ e2u).min()) / (texel * sy)
-    o = origin + np.floor(s_min / px) * px * e1 + np.floor(t_min / py) * py * e2
-    bg.add(pts, normal, mat, idx, e1, e2, o, zbuf, key)
+    st_min = (rel @ np.array([e1u, e2u]).T).min(axis=0)
+    ks = math.floor(st_min[0] / (texel * sx) / px) * px
+    kt = math.floor(st_min[1] / (texel * sy) / py) * py
+    bg.add(pts, normal, mat, idx, e1, e2, origin + ks * e1 + kt * e2, zbuf, key)
 
 
 def _wall(bg: _Background, bank: TextureBank, g: Ground, a0, a1, b0, b1, height, facing, mat, tex, texel, rng,
