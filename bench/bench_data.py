@@ -27,11 +27,13 @@ def main(n_frames: int = 40) -> list[dict]:
     src = SynthStereoSource(seed=0, n_frames=n_frames + 1, width=1242, height=375)
     src[n_frames]  # builds the dataset-wide texture / model bank (once per dataset)
     gen = []
+    cpu = []
     objs = []
     for i in range(n_frames):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s = src[i]
         gen.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         objs.append(sum(lab.type != "DontCare" for lab in s.labels))
     with tempfile.TemporaryDirectory() as tmp:
         wr = []
@@ -50,7 +52,11 @@ def main(n_frames: int = 40) -> list[dict]:
     recs = [
         record("data.synth_frames_per_s", 1.0 / med, "frames/s", goal=20.0, better="higher",
                median_ms=med * 1e3, p90_ms=sorted(gen)[int(0.9 * len(gen))] * 1e3, frames=n_frames,
+               cpu_median_ms=statistics.median(cpu) * 1e3,
                width=1242, height=375, labelled_objects_per_frame=statistics.mean(objs), load_avg_1min=load),
+        record("data.synth_frames_per_s_cpu", 1.0 / statistics.median(cpu), "frames/s", better="higher",
+               baseline="data.synth_frames_per_s", cpu_median_ms=statistics.median(cpu) * 1e3,
+               note="1 / median process CPU time per frame: the one-core rate without other load"),
         record("data.synth_write_frames_per_s", 1.0 / statistics.median(wr), "frames/s", better="higher",
                median_ms=statistics.median(wr) * 1e3, png_compression=1),
         record("data.kitti_read_frames_per_s", 1.0 / statistics.median(rd), "frames/s", better="higher",

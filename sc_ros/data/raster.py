@@ -233,8 +233,9 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
       faces too small to texture: t = the tile's mean ``tile_means``).
     - ``textures``: 1-channel uint8 tiles indexed by ``faces.tex``.
     - ``background`` (H, W, 3) uint8: initial image (the sky), copied.
-    - ``after_background(image)``: called once after the background faces (ground) are painted
-      and before any depth-tested face (used for ground shadows).
+    - ``after_background(image, ground)``: called once after the background faces are painted
+      and before any depth-tested face, with a uint8 mask of the pixels showing horizontal
+      background (the ground; used for ground shadows).
     - ``silhouettes``: if a dict is given, it receives for every object id > 0 its own
       silhouette (all its drawn front faces, ignoring every other object).
     - ``draw`` (F,) bool: faces to consider (level of detail); default all.
@@ -262,7 +263,7 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
             keep &= draw
     if not keep.any():
         if after_background is not None:
-            after_background(img)
+            after_background(img, np.ones((height, width), np.uint8))
         return ViewBuffers(img, zb, ids)
     faces = faces.subset(np.flatnonzero(keep))
     nf = faces.n_faces
@@ -315,8 +316,12 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
     in_stack = np.zeros(nf, bool)
     for fs in stacked.values():
         in_stack[fs] = True
-    order = np.concatenate([np.flatnonzero(~faces.zbuf & keep), np.flatnonzero(faces.zbuf & keep & ~in_stack)])
+    # Background faces are painted front to back (reverse list order) into the pixels not yet
+    # covered: the same picture as painting them in list order, without drawing hidden pixels.
+    order = np.concatenate([np.flatnonzero(~faces.zbuf & keep)[::-1], np.flatnonzero(faces.zbuf & keep & ~in_stack)])
     n_bg = int((~faces.zbuf & keep).sum())
+    covered = np.zeros((height, width), np.uint8)       # background pixels painted so far
+    walls = np.zeros((height, width), np.uint8)         # ... by vertical faces (no ground shadows there)
 
     # Python lists: scalar access to them is much cheaper than to numpy arrays.
     wmin_l, conv_l, obj_l, zb_l = fv.wmin.tolist(), faces.convex.tolist(), faces.obj.tolist(), faces.zbuf.tolist()
@@ -335,7 +340,7 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
     lut_cache: dict[tuple[int, float], np.ndarray] = {}
     for rank, f in enumerate(order.tolist() + [-1]):
         if rank == n_bg and after_background is not None:
-            after_background(img)
+            after_background(img, 1 - walls)
         if f < 0:
             break
         a, b = start_l[f], start_l[f + 1]
@@ -385,6 +390,19 @@ def render_view(faces: FaceSet, P: np.ndarray, width: int, height: int, ramps: n
                 cv2.fillConvexPoly(m, pts, 1, cv2.LINE_8, _SHIFT)
             else:
                 cv2.fillPoly(m, [pts], 1, cv2.LINE_8, _SHIFT)
+            if not zbuf:
+                cov = covered[by0:by1, bx0:bx1]
+                cv2.subtract(m, cov, dst=m)                 # only where nothing nearer is painted
+                cx, cy, cw, ch = cv2.boundingRect(m)
+                if cw == 0:
+                    continue
+                cv2.bitwise_or(cov, m, dst=cov)
+                if vertical_l[f]:
+                    wr = walls[by0:by1, bx0:bx1]
+                    cv2.bitwise_or(wr, m, dst=wr)
+                m = m[cy:cy + ch, cx:cx + cw]
+                bx0, by0 = bx0 + cx, by0 + cy
+                bx1, by1, bh, bw = bx0 + cw, by0 + ch, ch, cw
             sel = m.view(bool)
             if zbuf:
                 if own is not None:

@@ -107,7 +107,7 @@ def _shadow_polys(scene: Scene) -> list[tuple[np.ndarray, float]]:
 
 def _shadow_painter(polys, P: np.ndarray, width: int, height: int):
     """Darken the ground inside the shadow polygons (after the ground, before anything else)."""
-    def paint(img: np.ndarray) -> None:
+    def paint(img: np.ndarray, ground: np.ndarray) -> None:
         if not polys:
             return
         sizes = [len(p) for p, _ in polys]
@@ -130,6 +130,7 @@ def _shadow_painter(polys, P: np.ndarray, width: int, height: int):
             mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
             off = np.array([x0 * 16, y0 * 16])
             cv2.fillPoly(mask, [(p - off).astype(np.int32) for p in pts], 1, cv2.LINE_8, 4)
+            cv2.bitwise_and(mask, ground[y0:y1, x0:x1], dst=mask)  # shadows fall on the ground only
             roi = img[y0:y1, x0:x1]
             table = np.round(np.arange(256) * k_val).astype(np.uint8)
             cv2.copyTo(cv2.LUT(roi, table), mask, roi)

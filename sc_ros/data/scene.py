@@ -463,7 +463,8 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
                     wall = _col((70, 100, 45), u(0.7, 1.3))
                     height = u(1.2, 3.0)
                 glass = _col((40, 48, 60), u(0.5, 1.4))
-                mat = bg.material(_ramp(glass, wall))
+                # facades: dark windows to wall colour; hedges: a dark-to-light green ramp
+                mat = bg.material(_ramp(glass, wall) if fam == "facade" else _ramp(wall * 0.3, wall * 1.6))
                 tex = bank.pick(rng, fam)
                 texel = 0.04 if fam == "facade" else 0.02
                 _wall(bg, bank, g, a_f, a_f, b, b + length, height, -sgn, mat, tex, texel, rng)
@@ -476,7 +477,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
         wall = _col(_WALLS[int(rng.integers(0, len(_WALLS)))], u(0.6, 0.9))
         if fam == "hedge":
             wall = _col((60, 85, 45), u(0.7, 1.2))
-        mat = bg.material(_ramp(_col((40, 48, 60), 0.8), wall))
+        mat = bg.material(_ramp(_col((40, 48, 60), 0.8), wall) if fam == "facade" else _ramp(wall * 0.3, wall * 1.6))
         _wall(bg, bank, g, -200.0, 200.0, dist, dist, u(8.0, 35.0), -1.0, mat, bank.pick(rng, fam),
               0.06, rng, end=True)
     scene.background = bg.build()
