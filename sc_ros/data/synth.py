@@ -147,13 +147,16 @@ def make_labels(scene: S.Scene, left_ids: np.ndarray, silhouettes: dict[int, Sil
     box_u, valid = box2d_from_box3d(cam, C, "left", clip=False)
     boxes = clip_boxes(box_u, cam.width, cam.height)
     trunc = truncation(box_u, cam.width, cam.height)
-    counts = np.bincount(left_ids.ravel().astype(np.int64), minlength=max(o.obj_id for o in scene.objects) + 1)
     labels, dont, ids, vis_l, own_l = [], [], [], [], []
     dont_meta = []
     for k, o in enumerate(objs):
         sil = silhouettes.get(o.obj_id)
-        own = sil.count() if sil is not None else 0
-        vis = int(counts[o.obj_id])
+        if sil is None:
+            continue
+        own = sil.count()
+        # visible pixels lie inside the object's own silhouette rectangle
+        h, w = sil.mask.shape
+        vis = int(np.count_nonzero(left_ids[sil.y0:sil.y0 + h, sil.x0:sil.x0 + w] == o.obj_id))
         if not valid[k] or own == 0 or vis < cfg.min_visible_px or vis < cfg.min_visible_fraction * own:
             continue
         bbox = boxes[k]
