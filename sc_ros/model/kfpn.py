@@ -50,6 +50,6 @@ class KFPN(nn.Module):
         scores = torch.cat([self.score[i](u) for i, u in enumerate(up)], dim=1)  # (N, L, H, W)
         weights = torch.softmax(scores, dim=1)
         out = up[0] * weights[:, 0:1]
-        for i in range(1, len(up)):
-            out = out + up[i] * weights[:, i : i + 1]
+        for i in range(1, len(up)):  # fused multiply-add: 4 passes over the maps instead of 7
+            out = torch.addcmul(out, up[i], weights[:, i : i + 1])
         return out
