@@ -177,3 +177,27 @@ def test_shipped_configs_load():
     assert paper["model"]["backbone"] == "dla34" and paper["train"]["batch_size"] == 8
     r18 = train.load_config(str(files[0].parent / "r18_paper.yaml"))
     assert r18["train"]["batch_size"] == 16 and r18["train"]["lr"] == 1.5e-4
+
+
+def test_augmentation_is_keyed_by_seed_epoch_index():
+    """The configured augmentation (data layer's flip-swap + scaling + padding) is a pure
+    function of (seed, epoch, index): the basis of exact resume with any worker count."""
+    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.model.dataset import StereoTargetDataset
+
+    cfg = train.load_config(None, ["model.input_width=320", "model.input_height=96", "augment.flip_swap=0.5"])
+    mc = ModelConfig(**cfg["model"])
+    src = SynthStereoSource(seed=2, n_frames=3, width=310, height=94)
+    ds = StereoTargetDataset(src, mc, train.Augmenter(cfg["augment"], mc), seed=7)
+    a, b = ds[(0, 1)], ds[(0, 1)]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert a["left"].shape == (3, 96, 320)
+    differs = [not torch.equal(ds[(e, 1)]["left"], a["left"]) for e in range(1, 6)]
+    assert any(differs)
+    plain = StereoTargetDataset(src, mc, train.PadOnly(mc))[(0, 1)]
+    assert plain["left"].shape == (3, 96, 320) and plain["mask"].sum() >= 1
+    # A flipped sample is the mirrored right image.
+    flips = train.Augmenter({**cfg["augment"], "flip_swap": 1.0, "scale_prob": 0.0}, mc)
+    s = flips(src[1], np.random.default_rng(0))
+    np.testing.assert_array_equal(s.left[:94, :310], src[1].right[:, ::-1])
