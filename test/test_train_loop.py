@@ -78,6 +78,7 @@ def config(tmp_path, **train_kw):
     return cfg
 
 
+@pytest.mark.timeout(900)  # ~25 s on an idle 2-core machine; minutes while other jobs share the cores
 def test_overfit_few_frames(tmp_path):
     """The loss on 2 frames of the synthetic generator falls at least 10x within 45 CPU
     steps (fixed loss weights; about 33 steps are needed)."""
