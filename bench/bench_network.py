@@ -124,7 +124,7 @@ def main() -> None:
     ceiling = matmul_gflops(dtype)
     ceiling_fp32 = matmul_gflops(torch.float32)
     records.append(record("network.matmul_gflops_4096", ceiling, "GFLOP/s", better="higher",
-                          precision=auto.name, threads=THREADS))
+                          precision="bf16" if auto.dtype is not None else "fp32", threads=THREADS))
     records.append(record("network.matmul_gflops_4096_fp32", ceiling_fp32, "GFLOP/s", better="higher",
                           threads=THREADS))
 
