@@ -1,7 +1,5 @@
 """ONNX export: the traced graph equals eager torch; the CLI's behaviour with/without onnx."""
 
-import importlib.util
-
 import pytest
 import torch
 
@@ -30,19 +28,15 @@ def test_traced_export_graph_matches_eager(backbone):
     assert wrapper.names == tuple(cfg.head_spec())
 
 
-def test_export_cli(tmp_path, capsys):
+def test_export_cli_matches_torch_in_onnxruntime(tmp_path, capsys):
+    """The real export: ONNX file written, checked, run in onnxruntime within 1e-4 of torch."""
     cfg = ModelConfig(input_width=W, input_height=H)
     ckpt = save_checkpoint(tmp_path / "m.pt", StereoCenterNet(cfg), cfg)
     out = tmp_path / "m.onnx"
     rc = cli.main(["export", "--checkpoint", str(ckpt), "--onnx", str(out)])
-    if importlib.util.find_spec("onnx") is None:
-        assert rc == 1
-        assert "'onnx' package" in capsys.readouterr().err
-        assert not out.exists() and not list(tmp_path.glob("*.tmp"))
-    else:
-        assert rc == 0 and out.is_file()
-        msg = capsys.readouterr().out
-        if importlib.util.find_spec("onnxruntime") is not None:
-            diff = float(msg.rsplit("=", 1)[1])
-            assert diff <= 1e-4
+    msg = capsys.readouterr().out
+    assert rc == 0 and out.is_file(), msg
+    assert "checked with onnxruntime" in msg
+    assert float(msg.rsplit("=", 1)[1]) <= 1e-4
+    assert not list(tmp_path.glob("*.tmp"))
     assert cli.main(["export", "--checkpoint", str(tmp_path / "missing.pt"), "--onnx", str(out)]) == 1

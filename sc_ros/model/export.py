@@ -59,7 +59,9 @@ def export_onnx(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, wid
     h = int(height or cfg.input_height)
     if w % 32 or h % 32:
         raise ExportError(f"export size {w}x{h}: both sides must be multiples of 32")
-    wrapper = ExportWrapper(model.float().eval().to(memory_format=torch.contiguous_format), cfg)
+    # eval() on the wrapper itself: torch.onnx.export restores the wrapper's own mode afterwards,
+    # and a new module is in training mode, which would put BatchNorm back into batch statistics.
+    wrapper = ExportWrapper(model.float().to(memory_format=torch.contiguous_format), cfg).eval()
     g = torch.Generator().manual_seed(seed)
     left = torch.rand(1, 3, h, w, generator=g) * 255
     right = torch.rand(1, 3, h, w, generator=g) * 255
