@@ -13,6 +13,13 @@ Layout (``torch.save`` of a plain dict, format ``FORMAT``):
 - ``train_config``: the full training config as run; ``revision``: ``git rev-parse HEAD``
   of the source tree (plus "-dirty" when it had local changes), or "unknown"
 
+Release checkpoints (``save_release``, what ``models/`` ships) hold ``model_int8`` instead of
+``model``: every conv/linear weight with at least ``min_numel`` elements stored as int8 with
+one float32 scale per output channel (symmetric, scale = max|w| / 127), everything else
+float32; no optimiser state. ``read_checkpoint`` expands them back to a float32 ``model``,
+so the rest of the code sees one format. The shipped model's accuracy is measured on the
+released (quantised) file itself.
+
 Files are written to a temporary name and renamed, so no half-written checkpoint exists.
 Loading is strict: a state dict that does not match the rebuilt network raises
 :class:`CheckpointError` listing the missing and unexpected keys.
@@ -114,6 +121,8 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         got = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(f"{path}: not a Stereo CenterNet checkpoint (format {got!r}, expected {FORMAT!r})")
+    if "model_int8" in ckpt and "model" not in ckpt:
+        ckpt["model"] = expand_int8_state(ckpt.pop("model_int8"))
     for key in ("model", "model_config"):
         if key not in ckpt:
             raise CheckpointError(f"{path}: field {key!r} missing")
@@ -165,3 +174,36 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
         "revision": ckpt.get("revision", "unknown"),
     }
     return model, meta
+
+
+def pack_int8_state(state: dict, min_numel: int = 4096) -> dict:
+    """State dict -> {name: tensor | {"q": int8, "scale": float32 per output channel}}."""
+    out = {}
+    for k, v in state.items():
+        if v.is_floating_point() and v.dim() >= 2 and v.numel() >= min_numel:
+            w = v.detach().float()
+            scale = w.abs().amax(dim=tuple(range(1, w.dim())), keepdim=True).clamp(min=1e-12) / 127.0
+            out[k] = {"q": torch.round(w / scale).clamp(-127, 127).to(torch.int8), "scale": scale}
+        else:
+            out[k] = v.detach().clone()
+    return out
+
+
+def expand_int8_state(packed: dict) -> dict:
+    """Inverse of :func:`pack_int8_state` (float32 weights)."""
+    return {k: (v["q"].float() * v["scale"]) if isinstance(v, dict) else v for k, v in packed.items()}
+
+
+def save_release(src: str | os.PathLike, dst: str | os.PathLike, min_numel: int = 4096) -> Path:
+    """Write the small inference checkpoint of ``src``: int8 weights, no optimiser/RNG state."""
+    ck = read_checkpoint(src)
+    keep = {k: ck[k] for k in ("format", "model_config", "class_names", "class_priors", "step", "epoch",
+                               "train_config", "revision") if k in ck}
+    keep["model_int8"] = pack_int8_state(ck["model"], min_numel)
+    keep["released_from"] = Path(src).name
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + f".tmp{os.getpid()}")
+    torch.save(keep, tmp)
+    os.replace(tmp, dst)
+    return dst
