@@ -132,13 +132,35 @@ def test_camera_info_missing_is_reported(fault_node):
     assert node.proc.poll() is None
 
 
-def test_bad_model_path_fails_fast():
+def test_bad_model_path_or_device_fails_fast(checkpoint):
     env = node_env()
     t0 = time.monotonic()
     node = NodeProcess(env, dict(model_path="/nonexistent/model.pt"))
     rc = node.proc.wait(timeout=60)
     out = node.output()
     assert rc != 0 and "/nonexistent/model.pt" in out and time.monotonic() - t0 < 60
+    node = NodeProcess(env, dict(model_path=str(checkpoint), device="cuda:3"))
+    rc = node.proc.wait(timeout=60)
+    assert rc != 0 and "cuda:3" in node.output()
+
+
+def test_debug_image_is_rendered_for_a_subscriber(fault_node):
+    from sensor_msgs.msg import Image
+
+    node, client = fault_node
+    got = []
+    sub = client.node.create_subscription(Image, "stereo_centernet/debug_image", got.append, 5)
+    try:
+        assert client.spin_until(lambda: client.node.count_subscribers("/stereo_centernet/debug_image") > 0, 10)
+        client.spin(0.5)
+        f = stereo_frame(900)
+        client.publish(f)
+        assert client.spin_until(lambda: got, 15), node.output()[-2000:]
+        img = got[-1]
+        assert img.header.stamp == f["left_image"].header.stamp and (img.width, img.height) == (320, 96)
+        assert img.encoding == "rgb8" and bytes(img.data) != bytes(f["left_image"].data)  # boxes drawn on it
+    finally:
+        client.node.destroy_subscription(sub)
 
 
 def test_approximate_sync_pairs_jittered_stamps(checkpoint):
@@ -220,6 +242,46 @@ def test_lifecycle_transitions_load_and_free_the_model(checkpoint):
         assert len(client.det3d) == n
         assert client.lifecycle("/stereo_centernet", Transition.TRANSITION_CLEANUP)
         assert client.spin_until(lambda: "model freed" in node.output(), 10)
+    finally:
+        client.close()
+        node.stop()
+
+
+def test_shipped_model_gives_sensible_boxes_through_the_node():
+    """A rendered KITTI-size stereo frame through the node with the shipped model: the published
+    3D boxes lie on the ground-truth cars (BEV overlap), in the left camera frame."""
+    from std_msgs.msg import Header
+
+    from msg_adapters.camera_info import camera_infos_from_stereo
+    from msg_adapters.detections import from_detection3d_array
+    from msg_adapters.image import array_to_image
+    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.geometry.iou import iou_bev
+
+    s = SynthStereoSource(seed=4711, n_frames=1)[0]
+    gt = [lab for lab in s.labels if lab.type == "Car" and lab.occluded <= 1 and lab.bbox[3] - lab.bbox[1] >= 25]
+    assert len(gt) >= 2
+    env = node_env()
+    # The shipped params file as is (default model_path: the model in models/).
+    node = NodeProcess(env, {}, extra_args=["--params-file", "config/stereo_centernet.yaml"])
+    client = Client(env)
+    try:
+        assert client.wait_connected(60), node.output()[-2000:]
+        h = Header(frame_id="cam_left")
+        h.stamp.sec, h.stamp.nanosec = 1234, 5678
+        hr = Header(frame_id="cam_right", stamp=h.stamp)
+        li, ri = camera_infos_from_stereo(s.camera, h, hr)
+        client.publish({"left_info": li, "right_info": ri, "left_image": array_to_image(s.left, "rgb8", h),
+                        "right_image": array_to_image(s.right, "rgb8", hr)})
+        assert client.spin_until(lambda: client.det3d, 60), node.output()[-2000:]
+        msg = client.det3d[-1]
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (1234, 5678, "cam_left")
+        objs = [o for o in from_detection3d_array(msg) if o.cls == "Car"]
+        assert objs
+        ov = iou_bev(np.array([[*g.location, *g.dims, g.rotation_y] for g in gt]),
+                     np.array([[*o.location, *o.dims, o.rotation_y] for o in objs]))
+        assert (ov.max(axis=1) >= 0.3).mean() >= 0.5, ov.max(axis=1)
+        assert all(1.0 < o.dims[0] < 2.5 and 2.5 < o.dims[2] < 6.0 for o in objs)  # car-sized
     finally:
         client.close()
         node.stop()

@@ -1,0 +1,30 @@
+"""Markdown tables from the JSON files models/evaluate.sh writes (Car, percent)."""
+
+import json
+import sys
+from pathlib import Path
+
+
+def main(out: str) -> None:
+    runs = {p.stem: json.loads(p.read_text()) for p in sorted(Path(out).glob("kp-*.json"))}
+    main_run = runs.get("kp-four_align-screened")
+    if main_run:
+        print("| metric (Car, IoU 0.7) | R40 Easy | R40 Mod | R40 Hard | R11 Easy | R11 Mod | R11 Hard |")
+        print("|---|---|---|---|---|---|---|")
+        for m in ("stereo_left", "stereo_right", "stereo", "bbox", "aos", "bev", "3d"):
+            if m in main_run["official"]["Car"]:
+                d = main_run["official"]["Car"][m]
+                print(f"| {m} | " + " | ".join(f"{d[r][k]:.2f}" for r in ("R40", "R11")
+                                              for k in ("easy", "moderate", "hard")) + " |")
+        print()
+    print("| keypoints | alignment | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 | AP_3D@0.5 Mod R40 | AP_2D Mod R40 |")
+    print("|---|---|---|---|---|---|")
+    for name, r in runs.items():
+        kp, al = name[3:].split("_align-")
+        c, lo = r["official"]["Car"], r["loose"]["Car"]
+        print(f"| {kp} | {al} | {c['3d']['R40']['moderate']:.2f} | {c['bev']['R40']['moderate']:.2f} | "
+              f"{lo['3d']['R40']['moderate']:.2f} | {c['bbox']['R40']['moderate']:.2f} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "out/eval")

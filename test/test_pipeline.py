@@ -1,0 +1,103 @@
+"""The whole pipeline with the shipped model on rendered synthetic frames (a seed never trained on)."""
+
+import numpy as np
+import pytest
+
+from sc_ros.data.synth import SynthStereoSource
+from sc_ros.geometry.iou import iou_2d, iou_bev
+from sc_ros.pipeline import StereoDetector, default_model_path
+
+SEED = 31337  # the shipped model was trained on seed 0 and validated on seed 1
+FRAMES = 6
+# Thresholds the shipped model clears with margin (measured: see models/README.md).
+MIN_RECALL, MIN_PRECISION = 0.5, 0.6
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return StereoDetector(default_model_path(), precision="fp32")
+
+
+@pytest.fixture(scope="module")
+def frames():
+    src = SynthStereoSource(seed=SEED, n_frames=FRAMES)
+    return [src[i] for i in range(FRAMES)]
+
+
+def _box3d(objs):
+    return np.array([[*o.location, *o.dims, o.rotation_y] for o in objs]).reshape(-1, 7)
+
+
+def _easy_cars(labels):
+    return [lab for lab in labels if lab.type == "Car" and lab.occluded <= 1 and lab.truncated <= 0.3
+            and lab.bbox[3] - lab.bbox[1] >= 25]
+
+
+def test_finds_the_cars(detector, frames):
+    """Recall over unoccluded, untruncated cars >= 25 px tall (BEV IoU >= 0.5 and 2D IoU >= 0.7);
+    precision = share of detections that lie on some labelled object (2D IoU >= 0.5)."""
+    tp = n_gt = n_det = on_object = 0
+    for s in frames:
+        objs = [o for o in detector.detect(s.left, s.right, s.camera) if o.cls == "Car"]
+        gt = _easy_cars(s.labels)
+        n_gt += len(gt)
+        n_det += len(objs)
+        if objs and s.labels:
+            any_ov = iou_2d(np.array([lab.bbox for lab in s.labels]), np.array([o.box_left for o in objs]))
+            on_object += int((any_ov.max(axis=0) >= 0.5).sum())
+        if not gt or not objs:
+            continue
+        g = np.array([[*lab.location, *lab.dims, lab.rotation_y] for lab in gt])
+        ov = iou_bev(g, _box3d(objs))
+        ov2 = iou_2d(np.array([lab.bbox for lab in gt]), np.array([o.box_left for o in objs]))
+        used = set()
+        for i in np.argsort(-ov.max(axis=1)):
+            for j in np.argsort(-ov[i]):
+                if j not in used and ov[i, j] >= 0.5 and ov2[i, j] >= 0.7:
+                    used.add(j)
+                    tp += 1
+                    break
+    assert n_gt >= 8
+    recall, precision = tp / n_gt, on_object / max(n_det, 1)
+    assert n_det > 0 and recall >= MIN_RECALL and precision >= MIN_PRECISION, (recall, precision, n_gt, n_det)
+
+
+def test_results_are_identical_across_runs(detector, frames):
+    s = frames[0]
+    a = detector.detect(s.left, s.right, s.camera)
+    b = detector.detect(s.left, s.right, s.camera)
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        assert x.cls == y.cls and x.score == y.score
+        np.testing.assert_array_equal(x.location, y.location)
+        np.testing.assert_array_equal(x.box_left, y.box_left)
+        assert x.rotation_y == y.rotation_y and x.refined == y.refined
+
+
+def test_resized_and_padded_inputs_agree_with_the_native_run(detector, frames):
+    import cv2
+
+    s = frames[1]
+    native = [o for o in detector.detect(s.left, s.right, s.camera) if o.score >= 0.4]
+    assert native
+    # Padded: the same image in a larger canvas (black right/bottom border), same camera matrices.
+    H, W = s.left.shape[:2]
+    pad = lambda img: np.pad(img, ((0, 40), (0, 100), (0, 0)))  # noqa: E731
+    cam_pad = type(s.camera)(s.camera.P_left, s.camera.P_right, W + 100, H + 40)
+    padded = detector.detect(pad(s.left), pad(s.right), cam_pad)
+    # Resized: half size, camera scaled to match.
+    half = lambda img: cv2.resize(img, (W // 2, H // 2), interpolation=cv2.INTER_AREA)  # noqa: E731
+    cam_half = s.camera.scaled((W // 2) / W, (H // 2) / H, W // 2, H // 2)
+    resized = detector.detect(half(s.left), half(s.right), cam_half)
+    for other, scale in ((padded, 1.0), (resized, 0.5)):
+        assert other
+        ov2 = iou_2d(np.array([o.box_left for o in native]), np.array([o.box_left / scale for o in other]))
+        ovb = iou_bev(_box3d(native), _box3d(other))
+        matched = 0
+        for i, o in enumerate(native):
+            j = int(np.argmax(ov2[i]))
+            if ov2[i, j] >= 0.7:
+                matched += 1
+                assert ovb[i, j] >= 0.3, (o.location, other[j].location)
+                assert abs(other[j].location[2] - o.location[2]) <= 0.1 * o.location[2] + 0.5
+        assert matched >= 0.8 * len(native), (matched, len(native))
