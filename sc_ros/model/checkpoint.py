@@ -37,6 +37,7 @@ import torch
 
 from .config import ModelConfig
 from .network import StereoCenterNet
+from .state import state_mismatch
 
 FORMAT = "sc_ros.stereo_centernet/1"
 
@@ -131,19 +132,9 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
 
 def load_state_strict(model: torch.nn.Module, state: dict, where: str = "checkpoint") -> None:
     """``load_state_dict(strict=True)`` with an error listing every missing/unexpected/mis-shaped key."""
-    own = model.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    shape = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
-    if missing or unexpected or shape:
-        parts = []
-        if missing:
-            parts.append(f"missing keys {missing}")
-        if unexpected:
-            parts.append(f"unexpected keys {unexpected}")
-        if shape:
-            parts.append("shape mismatch " + str([(k, tuple(state[k].shape), tuple(own[k].shape)) for k in shape]))
-        raise CheckpointError(f"{where}: does not match the network: " + "; ".join(parts))
+    problem = state_mismatch(model.state_dict(), state)
+    if problem:
+        raise CheckpointError(f"{where}: does not match the network: {problem}")
     model.load_state_dict(state, strict=True)
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from .state import state_mismatch
+
 
 class BasicBlock(nn.Module):
     """Two 3x3 convs with a residual connection (ResNet v1.5 layout as torchvision)."""
@@ -92,17 +94,7 @@ def load_pretrained(module: nn.Module, path: str | Path, ignore_prefixes: tuple[
         state = state["state_dict"]
     state = {k.removeprefix("module."): v for k, v in state.items()}
     state = {k: v for k, v in state.items() if not k.startswith(ignore_prefixes)}
-    own = module.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    shape = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
-    if missing or unexpected or shape:
-        parts = []
-        if missing:
-            parts.append(f"missing keys {missing}")
-        if unexpected:
-            parts.append(f"unexpected keys {unexpected}")
-        if shape:
-            parts.append(f"shape mismatch {[(k, tuple(state[k].shape), tuple(own[k].shape)) for k in shape]}")
-        raise PretrainedError(f"{path}: does not match the {type(module).__name__} trunk: " + "; ".join(parts))
+    problem = state_mismatch(module.state_dict(), state)
+    if problem:
+        raise PretrainedError(f"{path}: does not match the {type(module).__name__} trunk: {problem}")
     module.load_state_dict(state, strict=True)
