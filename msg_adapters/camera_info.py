@@ -67,3 +67,21 @@ def camera_infos_from_stereo(camera: StereoCamera, header_left: Any = None, head
             fields["header"] = header
         out.append(factory.new("sensor_msgs/msg/CameraInfo", **fields))
     return out[0], out[1]
+
+
+class StereoCameraCache:
+    """``stereo_camera_from_infos`` for a stream of CameraInfo pairs: the (validated) camera is
+    rebuilt only when the calibration or the image size changes. NaN in P never matches, so a
+    bad pair is re-checked (and re-rejected) every time."""
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._camera: StereoCamera | None = None
+
+    def get(self, left: Any, right: Any) -> StereoCamera:
+        key = (tuple(left.p), tuple(right.p), left.width, left.height, right.width, right.height)
+        if self._camera is None or self._key != key:
+            self._camera, self._key = None, None
+            self._camera = stereo_camera_from_infos(left, right)
+            self._key = key
+        return self._camera

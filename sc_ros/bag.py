@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from msg_adapters import AdapterError, RosbagsFactory, jazzy_typestore
-from msg_adapters.camera_info import stereo_camera_from_infos
+from msg_adapters.camera_info import StereoCameraCache
 from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array
 from msg_adapters.image import compressed_to_rgb, image_to_rgb
 from sc_ros.bag_io import AtomicBagWriter, BagError, BagReader
@@ -208,7 +208,7 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
     Items: ("raw", RawMessage) to copy, ("frame", SyncedSet, left, right, camera),
     ("bad", SyncedSet, reason), ("error", exception), ("end",). Runs in a thread so that JPEG
     decoding and CDR work overlap the network (OpenCV and numpy release the GIL)."""
-    cache: dict = {}
+    cameras = StereoCameraCache()
 
     def put(item) -> bool:
         while not stop.is_set():
@@ -228,10 +228,7 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
                 linfo, rinfo = st.msgs["left_info"][0], st.msgs["right_info"][0]
                 try:
                     left, right = decode_image(li), decode_image(ri)
-                    key = (tuple(linfo.p), tuple(rinfo.p), linfo.width, linfo.height)
-                    if key not in cache:
-                        cache[key] = stereo_camera_from_infos(linfo, rinfo)
-                    camera = cache[key]
+                    camera = cameras.get(linfo, rinfo)
                     if left.shape != right.shape or camera.size != (left.shape[1], left.shape[0]):
                         raise AdapterError("size", f"left {left.shape[:2]}, right {right.shape[:2]}, "
                                                    f"camera_info {camera.height, camera.width}")

@@ -35,7 +35,7 @@ from vision_msgs.msg import Detection2DArray, Detection3DArray, LabelInfo
 from visualization_msgs.msg import MarkerArray
 
 from msg_adapters import AdapterError
-from msg_adapters.camera_info import stereo_camera_from_infos
+from msg_adapters.camera_info import StereoCameraCache
 from msg_adapters.detections import label_info, to_detection2d_array, to_detection3d_array, to_marker_array
 from msg_adapters.image import array_to_image, image_to_rgb
 from sc_ros.node_params import BY_NAME, PARAMS, validate
@@ -71,9 +71,7 @@ def _descriptor(p) -> ParameterDescriptor:
     if p.choices:
         d.additional_constraints = "one of: " + ", ".join(p.choices)
     if p.range is not None:
-        if isinstance(p.default, bool):
-            pass
-        elif isinstance(p.default, int):
+        if isinstance(p.default, int) and not isinstance(p.default, bool):
             d.integer_range = [IntegerRange(from_value=int(p.range[0]), to_value=int(p.range[1]), step=0)]
         elif isinstance(p.default, float):
             d.floating_point_range = [FloatingPointRange(from_value=float(p.range[0]),
@@ -117,7 +115,7 @@ class StereoCenterNetCore:
         self.last_error = ""
         self.last_image_time = {"left": 0.0, "right": 0.0}
         self.last_info_time = {"left": 0.0, "right": 0.0}
-        self._camera_cache: tuple | None = None
+        self._cameras = StereoCameraCache()
 
     def _bad_input(self, kind: str, message: str) -> None:
         self.bad[kind] += 1
@@ -245,12 +243,6 @@ class StereoCenterNetCore:
                 self._bad_input("pipeline_exception", f"{type(exc).__name__}: {exc}")
                 self.log.debug(traceback.format_exc())
 
-    def _camera(self, li: CameraInfo, ri: CameraInfo):
-        key = (tuple(li.p), tuple(ri.p), li.width, li.height, ri.width, ri.height)
-        if self._camera_cache is None or self._camera_cache[0] != key:
-            self._camera_cache = (key, stereo_camera_from_infos(li, ri))
-        return self._camera_cache[1]
-
     def process(self, s: SyncedSet) -> None:
         t0 = time.perf_counter()
         li_img, ri_img = s.msgs["left_image"], s.msgs["right_image"]
@@ -270,7 +262,7 @@ class StereoCenterNetCore:
                                              f"{right.shape[1]}x{right.shape[0]}")
             return
         try:
-            camera = self._camera(li, ri)
+            camera = self._cameras.get(li, ri)
         except AdapterError as exc:
             self._bad_input("camera_info", str(exc))
             return
