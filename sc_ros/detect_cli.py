@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from sc_ros.pipeline import KEYPOINT_STRATEGIES
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
@@ -18,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default=None, help="split file or name (e.g. val); default: every image")
     p.add_argument("--out", required=True, help="result folder")
     p.add_argument("--align", choices=("none", "all", "screened"), default="screened")
-    p.add_argument("--keypoints", choices=("four", "one", "none"), default=None,
+    p.add_argument("--keypoints", choices=KEYPOINT_STRATEGIES, default=None,
                    help="keypoint strategy at inference (default: the checkpoint's)")
     p.add_argument("--score-threshold", type=float, default=None)
     p.add_argument("--device", default="cpu")

@@ -11,9 +11,21 @@ Stages (timed in ``last_timing``, milliseconds):
 3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
    mapped back to camera pixels.
 4. keypoints + solve: perspective keypoint from alpha (nearest bottom vertex, no classifier);
-   Gauss-Newton on the 7 constraints (box, right box columns, keypoint column) per the
-   checkpoint's keypoint strategy (four vertices / one keypoint / none) with the camera's
-   full P matrices, at the camera image's native resolution.
+   Gauss-Newton on the 7 constraints (box, right box columns, keypoint column) with the
+   camera's full P matrices, at the camera image's native resolution. Keypoint strategies
+   (``keypoint_strategy``; default the checkpoint's head set):
+
+   - ``four`` (the paper): the perspective vertex, picked among the four predicted bottom
+     vertices by the angle logic, is the 7th constraint; the two predicted boundary
+     vertices bound the dense-alignment region.
+   - ``one``: the perspective keypoint as the 7th constraint only; alignment bounds from
+     the projected 3D box.
+   - ``none``: the 6 box constraints (a centre-depth network's depth starts the solve).
+   - ``all_vertices`` (not in the paper, kept for comparison): all four vertices' u and v
+     as 8 more rows. Reading of the paper: its "four" means four vertices *detected*, with
+     the 7-constraint solve; feeding every vertex row into the solve carries the vertex
+     regression error (the v rows especially: a bottom vertex's row fixes depth through
+     the ground plane) into x, z and theta, and measured worse (models/README.md).
 5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``.
@@ -32,12 +44,13 @@ import numpy as np
 from sc_ros.geometry import box3d
 from sc_ros.geometry.align import align_boxes
 from sc_ros.geometry.camera import StereoCamera
-from sc_ros.geometry.keypoints import perspective_keypoint_index
+from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypoint_index
 from sc_ros.geometry.object3d import Object3D
 from sc_ros.geometry.occlusion import screen_occlusion
 from sc_ros.geometry.solver import solve_boxes
 
 ALIGN_MODES = ("none", "all", "screened")
+KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
 
@@ -78,8 +91,9 @@ class StereoDetector:
     heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
     ``align_search_range`` (m), ``align_search_step`` (m, the coarse step at the object's
-    depth, converted to a disparity step), ``keypoint_strategy`` (four | one | none; default
-    the checkpoint's), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
+    depth, converted to a disparity step), ``keypoint_strategy`` (four | one | none |
+    all_vertices, module doc; default the checkpoint's), ``class_priors`` (name -> (L, W, H) m)
+    overriding the checkpoint's.
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -123,8 +137,8 @@ class StereoDetector:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
             if k == "dense_alignment" and v not in ALIGN_MODES:
                 raise ValueError(f"dense_alignment must be one of {ALIGN_MODES}, got {v!r}")
-            if k == "keypoint_strategy" and v not in ("four", "one", "none"):
-                raise ValueError(f"keypoint_strategy must be four, one or none, got {v!r}")
+            if k == "keypoint_strategy" and v not in KEYPOINT_STRATEGIES:
+                raise ValueError(f"keypoint_strategy must be one of {KEYPOINT_STRATEGIES}, got {v!r}")
             self.options[k] = v
 
     # ---- public entries ---------------------------------------------------------------------
@@ -182,15 +196,16 @@ class StereoDetector:
         if d.vertices.shape[1] == 0:
             strategy = "none"  # the network has no keypoint heads
         kp = perspective_keypoint_index(d.alpha)
+        ar = np.arange(n)
+        four = verts.shape[1] == 4
         u_p, vertices, vmask = None, None, None
-        if strategy in ("one", "four"):
-            if verts.shape[1] == 4:
-                vp = verts[np.arange(n), kp]
-                ok = d.vertex_scores[np.arange(n), kp] >= thr
+        if strategy != "none":
+            if four:
+                vp, ok = verts[ar, kp], d.vertex_scores[ar, kp] >= thr
             else:  # a "one" model predicts the perspective keypoint only
                 vp, ok = verts[:, 0], d.vertex_scores[:, 0] >= thr
             u_p = np.where(ok, vp[:, 0], np.nan)
-        if strategy == "four" and verts.shape[1] == 4:
+        if strategy == "all_vertices" and four:
             vertices, vmask = verts, d.vertex_scores >= thr
         init = None
         if np.all(np.isfinite(d.depth)) and len(d.depth) == n:  # "none" model: centre depth head
@@ -211,8 +226,16 @@ class StereoDetector:
             z_med = float(np.median(loc[idx, 2]))
             disp = cam.fx * cam.baseline / max(z_med, 1e-3)
             step_px = max(0.05, disp * float(self.options["align_search_step"]) / max(z_med, 1e-3))
+            columns = None
+            if four and strategy in ("four", "all_vertices"):
+                # The paper's "four": the predicted boundary vertices (those the solved box puts
+                # leftmost and rightmost) bound the aligned region; undetected ones fall back.
+                il, ir = boundary_vertex_indices(cam, d.dims[idx], loc[idx], ry[idx])
+                cu = verts[idx[:, None], np.stack([il, ir], axis=1), 0]
+                cok = d.vertex_scores[idx[:, None], np.stack([il, ir], axis=1)] >= thr
+                columns = np.where(cok, cu, np.nan)
             res = align_boxes(cam, left, right, d.dims[idx], loc[idx], ry[idx], box_left=bl[idx],
-                              box_right=br[idx], u_p=None if u_p is None else u_p[idx],
+                              box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
                               search_range=float(self.options["align_search_range"]),
                               coarse_step_px=min(step_px, 2.0))

@@ -135,3 +135,69 @@ def test_replay_into_a_running_node(tmp_path, checkpoint, rate):
     finally:
         client.close()
         node.stop()
+
+
+def test_process_takes_sync_and_detector_parameters_from_a_params_file(tmp_path, checkpoint):
+    """``--params``: the node's params file drives the bag tool (model path, thresholds); a value
+    the node would reject is rejected here too, naming the file, before anything is written."""
+    bag = write_stereo_bag(tmp_path / "in", frames=3, w=96, h=32)
+
+    def run(name: str, params: dict):
+        pf = tmp_path / f"{name}.yaml"
+        pf.write_text(json.dumps({"stereo_centernet": {"ros__parameters": params}}))  # JSON is YAML
+        res = subprocess.run([SC_ROS, "bag", "process", str(bag), str(tmp_path / name), "--params", str(pf),
+                              "--json", str(tmp_path / f"{name}.json")], capture_output=True, text=True, timeout=120)
+        return res, pf
+
+    common = dict(model_path=str(checkpoint), max_detections=2, dense_alignment="none")
+    res, _ = run("open", dict(common, score_threshold=0.0))
+    assert res.returncode == 0, res.stderr
+    open_summary = json.loads((tmp_path / "open.json").read_text())
+    assert open_summary["frames"] == 3 and open_summary["detections"] == 6  # max_detections=2 per frame
+    res, _ = run("closed", dict(common, score_threshold=1.0))
+    assert res.returncode == 0, res.stderr
+    closed = _read_independently(tmp_path / "closed")
+    assert len(closed[OUT_DET3D]) == 3 and all(len(m.detections) == 0 for _, m in closed[OUT_DET3D])
+    res, pf = run("bad", dict(common, score_threshold=2.0))
+    assert res.returncode == 2 and str(pf) in res.stderr and "score_threshold" in res.stderr
+    assert not (tmp_path / "bad").exists()
+
+
+def test_replay_publishes_clock_from_the_recording(tmp_path):
+    """``--clock``: /clock carries the recording's log times, in order, one per message."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    frames = 4
+    bag = write_stereo_bag(tmp_path / "in", frames=frames, w=64, h=24)
+    with BagReader(bag) as r:
+        log_times = [m.log_time for m in r.messages()]
+    env = node_env()
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION"):
+        if k in env:
+            os.environ[k] = env[k]
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("sc_ros_clock_probe", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    got = []
+    node.create_subscription(Clock, "/clock", lambda m: got.append(m.clock.sec * 10**9 + m.clock.nanosec), 100)
+    try:
+        proc = subprocess.Popen([SC_ROS, "bag", "replay", str(bag), "--clock", "--rate", "2",
+                                 "--wait-subscribers", "30"], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 90
+        while proc.poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert len(log_times) == 4 * frames and log_times[0] == 1_700_000_000_000_000_000
+    assert got == log_times, (len(got), len(log_times), out)

@@ -144,6 +144,27 @@ def test_alignment_then_resolve_with_measurements(scenes):
     assert np.median(errs) < 0.1 and np.median(th) < 0.02
 
 
+def test_measured_boundary_columns_bound_the_region(scenes):
+    """``columns`` (the predicted boundary vertices) replace the projected box's columns: true
+    columns give the same recovery, a narrowed range uses fewer pixels, non-finite rows fall
+    back to the projected box exactly."""
+    left, right, dims, loc, ry, loc0 = scenes[0]
+    base = align_boxes(CAM, left, right, dims, loc0, ry)
+    uv = CAM.project_left(bottom_vertices(dims, loc, ry))[..., 0]
+    true_cols = np.stack([uv.min(axis=1), uv.max(axis=1)], axis=1)
+    res = align_boxes(CAM, left, right, dims, loc0, ry, columns=true_cols)
+    assert res.refined.all() and np.all(np.abs(res.location[:, 2] - loc[:, 2]) < 0.15)
+    mid = true_cols.mean(axis=1)
+    narrow = np.stack([mid - 8.0, mid + 8.0], axis=1)
+    # Every pixel of the region (no subsampling), so the counts compare the regions' areas.
+    full = align_boxes(CAM, left, right, dims, loc0, ry, max_pixels=10**6)
+    res_n = align_boxes(CAM, left, right, dims, loc0, ry, columns=narrow, max_pixels=10**6)
+    assert np.all(res_n.n_pixels < full.n_pixels)
+    res_nan = align_boxes(CAM, left, right, dims, loc0, ry, columns=np.full((3, 2), np.nan))
+    np.testing.assert_array_equal(res_nan.location, base.location)
+    np.testing.assert_array_equal(res_nan.n_pixels, base.n_pixels)
+
+
 def test_occluded_objects_left_untouched():
     # A car straight behind a nearer, wider-looking one (its columns covered at both ends),
     # plus a free-standing car.

@@ -101,3 +101,29 @@ def test_resized_and_padded_inputs_agree_with_the_native_run(detector, frames):
                 assert ovb[i, j] >= 0.3, (o.location, other[j].location)
                 assert abs(other[j].location[2] - o.location[2]) <= 0.1 * o.location[2] + 0.5
         assert matched >= 0.8 * len(native), (matched, len(native))
+
+
+def test_keypoint_strategies(detector, frames):
+    """``four`` and ``one`` solve with the same 7th constraint (the perspective vertex) and differ
+    only in the alignment region (predicted boundary vertices vs the projected box); without
+    alignment they agree exactly. ``all_vertices`` adds rows and moves boxes; ``none`` drops one."""
+    s = frames[2]
+    out = {}
+    try:
+        for strategy in ("four", "one", "none", "all_vertices"):
+            detector.set_options(keypoint_strategy=strategy, dense_alignment="none")
+            out[strategy] = _box3d(detector.detect(s.left, s.right, s.camera))
+        detector.set_options(keypoint_strategy="four", dense_alignment="screened")
+        four_aligned = _box3d(detector.detect(s.left, s.right, s.camera))
+        detector.set_options(keypoint_strategy="one")
+        one_aligned = _box3d(detector.detect(s.left, s.right, s.camera))
+        with pytest.raises(ValueError, match="keypoint_strategy"):
+            detector.set_options(keypoint_strategy="two")
+    finally:
+        detector.set_options(keypoint_strategy="four", dense_alignment="screened")
+    assert len(out["four"]) > 0
+    np.testing.assert_array_equal(out["four"], out["one"])
+    for other in ("none", "all_vertices"):
+        assert out[other].shape == out["four"].shape
+        assert not np.allclose(out[other][:, :3], out["four"][:, :3])
+    assert four_aligned.shape == one_aligned.shape and not np.array_equal(four_aligned, one_aligned)

@@ -6,6 +6,8 @@ For every object the occlusion screening marks visible:
 1. **Pixels**: a grid (at most ``max_pixels``, integer pixel centres) over the lower half of
    the left 2D box, between the columns of the two boundary keypoints (the bottom vertices
    projecting leftmost and rightmost). The lower half shows the body, not glass or sky.
+   The boundary columns are those of the current 3D box projected, unless ``columns`` gives
+   measured ones (the network's boundary-vertex predictions, the paper's "four" strategy).
 2. **Per-pixel depth offsets**: each pixel's ray is intersected with the two vertical faces
    of the current 3D box that meet at the vertex nearest the camera (the visible faces); the
    entry point is the farther of the two plane hits (slab rule for a convex box). A pixel
@@ -66,7 +68,8 @@ class AlignResult:
 def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims: np.ndarray,
                 location: np.ndarray, rotation_y: np.ndarray, *, box_left: np.ndarray | None = None,
                 box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
-                occluded: np.ndarray | None = None, screen: bool = True, cost: str = "sad",
+                occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
+                screen: bool = True, cost: str = "sad",
                 search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 24,
                 fine_steps: int = 11, max_pixels: int = 300, min_pixels: int = 30) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
@@ -75,7 +78,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     ``box_left`` (N, 4) the measured left 2D boxes (default: the projected 3D boxes);
     ``box_right``/``u_p`` the other solver measurements, enabling the re-solve of x, y, theta;
     ``occluded`` (N,) precomputed screening flags (else ``screen`` runs Algorithm 1, or no
-    screening when False). Occluded objects are returned unchanged.
+    screening when False); ``columns`` (N, 2) measured boundary-keypoint columns (pixels, left
+    image; a row with a non-finite entry falls back to the projected box). Occluded objects
+    are returned unchanged.
     """
     if cost not in ("sad", "ncc"):
         raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
@@ -104,9 +109,12 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     if len(idx) == 0:
         return unchanged
     d, L, P, R = dims[idx], loc0[idx], ry0[idx], bl[idx]
+    cols = None
+    if columns is not None:
+        cols = np.asarray(columns, dtype=np.float64).reshape(n, 2)[idx]
 
     # 1. pixel grids, padded to M.
-    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels)
+    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols)
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -211,12 +219,17 @@ def _slide(camera: StereoCamera, loc: np.ndarray, z_new: np.ndarray) -> np.ndarr
     return camera.backproject_left(uv[:, 0], uv[:, 1], z_new)
 
 
-def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels):
+def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns=None):
     """Integer pixel grids (K, M) u, v and validity over the lower half of each left box,
-    between the boundary keypoints' columns, at most ``max_pixels`` per object."""
+    between the boundary keypoints' columns (measured ``columns`` (K, 2) where finite, else
+    the projected box's), at most ``max_pixels`` per object."""
     uvb = camera.project_left(bottom_vertices(dims, loc, ry))                  # (K, 4, 2)
-    c1 = np.maximum(np.maximum(uvb[..., 0].min(axis=1), box[:, 0]), 0.0)
-    c2 = np.minimum(np.minimum(uvb[..., 0].max(axis=1), box[:, 2]), camera.width - 2.0)
+    lo, hi = uvb[..., 0].min(axis=1), uvb[..., 0].max(axis=1)
+    if columns is not None:
+        use = np.all(np.isfinite(columns), axis=1) & (columns[:, 1] > columns[:, 0])
+        lo, hi = np.where(use, columns[:, 0], lo), np.where(use, columns[:, 1], hi)
+    c1 = np.maximum(np.maximum(lo, box[:, 0]), 0.0)
+    c2 = np.minimum(np.minimum(hi, box[:, 2]), camera.width - 2.0)
     r1 = np.maximum(0.5 * (box[:, 1] + box[:, 3]), 0.0)
     r2 = np.minimum(box[:, 3], camera.height - 1.0)
     u0, u1 = np.ceil(c1), np.floor(c2)
