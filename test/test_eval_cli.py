@@ -189,3 +189,25 @@ def test_devkit_data_subfolder(dataset, tmp_path):
     lines = [[format_label_line(x) for x in f] for f in a.pred]
     assert lines == [[format_label_line(x) for x in f] for f in b.pred]
     assert sum(map(len, lines)) > 100 and not a.warnings
+
+
+def test_output_into_a_closed_pipe_is_not_an_error(dataset):
+    """``sc-ros eval ... | head -1``: the reader is gone before the table is printed; the command
+    ends quietly with rc 0 (no BrokenPipeError traceback)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    split, p = dataset
+    exe = str(Path(sys.executable).parent / "sc-ros")
+    r, w = os.pipe()
+    os.close(r)  # the reader has already exited: every write fails with EPIPE
+    try:
+        res = subprocess.run([exe, "eval", "--gt", str(p["label_2"]), "--pred", str(p["results"]),
+                              "--split", str(p["split"])], stdout=w, stderr=subprocess.PIPE, timeout=120)
+    finally:
+        os.close(w)
+    err = res.stderr.decode()
+    assert res.returncode == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err
