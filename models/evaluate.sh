@@ -11,7 +11,7 @@ LIMIT=${LIMIT:-}
 SC=.venv/bin/sc-ros
 [ -d "$VAL/training" ] || $SC synth --out "$VAL" --frames 150 --seed 777 --val-fraction 1.0
 mkdir -p "$OUT"
-for cfg in "four screened" "four none" "four all" "one screened" "none screened"; do
+for cfg in "four screened" "four none" "four all" "one screened" "none screened" "all_vertices screened"; do
   set -- $cfg
   name="kp-$1_align-$2"
   rm -rf "${OUT:?}/$name"

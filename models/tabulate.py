@@ -17,6 +17,21 @@ def main(out: str) -> None:
                 print(f"| {m} | " + " | ".join(f"{d[r][k]:.2f}" for r in ("R40", "R11")
                                               for k in ("easy", "moderate", "hard")) + " |")
         print()
+    if runs:
+        _strategies(runs)
+    kernels = {p.stem[7:]: json.loads(p.read_text()) for p in sorted(Path(out).glob("kernel-*.json"))}
+    if kernels:
+        print("| kernel | AP_2D Easy | AP_2D Mod | AP_2D Hard | AP_BEV@0.7 Mod | AP_3D@0.7 Mod | AP_3D@0.5 Mod |")
+        print("|---|---|---|---|---|---|---|")
+        for name, r in kernels.items():
+            c, lo = r["official"]["Car"], r["loose"]["Car"]
+            b = c["bbox"]["R40"]
+            print(f"| {name} | {b['easy']:.2f} | {b['moderate']:.2f} | {b['hard']:.2f} | "
+                  f"{c['bev']['R40']['moderate']:.2f} | {c['3d']['R40']['moderate']:.2f} | "
+                  f"{lo['3d']['R40']['moderate']:.2f} |")
+
+
+def _strategies(runs: dict) -> None:
     print("| keypoints | alignment | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 | AP_3D@0.5 Mod R40 | AP_2D Mod R40 |")
     print("|---|---|---|---|---|---|")
     for name, r in runs.items():

@@ -26,6 +26,10 @@ Stages (timed in ``last_timing``, milliseconds):
      the 7-constraint solve; feeding every vertex row into the solve carries the vertex
      regression error (the v rows especially: a bottom vertex's row fixes depth through
      the ground plane) into x, z and theta, and measured worse (models/README.md).
+   Orientation (``orientation``): ``solve`` (the paper: theta is an unknown of the solve,
+   started from the network's alpha) or ``network`` (theta held at the network's alpha
+   plus the ray angle; x, y, z solved). Measured on the synthetic sets, the network's angle
+   is closer to the truth than the solved one (models/README.md).
 5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``.
@@ -51,6 +55,7 @@ from sc_ros.geometry.solver import solve_boxes
 
 ALIGN_MODES = ("none", "all", "screened")
 KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
+ORIENTATION_MODES = ("solve", "network")
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
 
@@ -92,7 +97,8 @@ class StereoDetector:
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
     ``align_search_range`` (m), ``align_search_step`` (m, the coarse step at the object's
     depth, converted to a disparity step), ``keypoint_strategy`` (four | one | none |
-    all_vertices, module doc; default the checkpoint's), ``class_priors`` (name -> (L, W, H) m)
+    all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
+    module doc), ``class_priors`` (name -> (L, W, H) m)
     overriding the checkpoint's.
     """
 
@@ -117,7 +123,7 @@ class StereoDetector:
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_range": 3.0,
-            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints,
+            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints, "orientation": "solve",
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -137,6 +143,8 @@ class StereoDetector:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
             if k == "dense_alignment" and v not in ALIGN_MODES:
                 raise ValueError(f"dense_alignment must be one of {ALIGN_MODES}, got {v!r}")
+            if k == "orientation" and v not in ORIENTATION_MODES:
+                raise ValueError(f"orientation must be one of {ORIENTATION_MODES}, got {v!r}")
             if k == "keypoint_strategy" and v not in KEYPOINT_STRATEGIES:
                 raise ValueError(f"keypoint_strategy must be one of {KEYPOINT_STRATEGIES}, got {v!r}")
             self.options[k] = v
@@ -215,6 +223,16 @@ class StereoDetector:
         sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
                           init_location=init)
         loc, ry = sol.location, sol.rotation_y
+        hold = self.options["orientation"] == "network"
+        if hold:
+            # Hold the network's orientation: theta = alpha + the ray angle at the solved
+            # position, x, y, z re-solved from the same constraints, theta then re-derived
+            # from alpha at the new position (a ray-angle change of ~1e-3 rad).
+            ry_net = np.where(sol.valid, box3d.alpha_to_ry(d.alpha, loc[:, 0], loc[:, 2]), np.nan)
+            sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
+                              init_location=np.where(sol.valid[:, None], loc, np.nan), fixed_rotation_y=ry_net)
+            loc = sol.location
+            ry = box3d.alpha_to_ry(d.alpha, loc[:, 0], loc[:, 2])  # alpha exactly the network's
         tb = time.perf_counter()
         good = sol.valid & np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
         occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)
@@ -236,6 +254,7 @@ class StereoDetector:
                 columns = np.where(cok, cu, np.nan)
             res = align_boxes(cam, left, right, d.dims[idx], loc[idx], ry[idx], box_left=bl[idx],
                               box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
+                              solve_rotation=not hold,
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
                               search_range=float(self.options["align_search_range"]),
                               coarse_step_px=min(step_px, 2.0))

@@ -149,6 +149,23 @@ def test_fixed_depth():
     assert np.all(res.residual > 1e-3)
 
 
+def test_fixed_rotation():
+    """A held theta (the network's orientation) is kept exactly; x, y, z are solved. With the
+    true theta the solution is exact; NaN entries leave theta free."""
+    loc, ry, dims, bl, br, alpha, up, _ = _scene(100, seed=6)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_rotation_y=ry)
+    _check_exact(res, loc, ry)
+    held = wrap_angle(ry + 0.1)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_rotation_y=held)
+    assert res.valid.all()
+    np.testing.assert_allclose(wrap_angle(res.rotation_y - held), 0.0, atol=1e-12)
+    assert np.all(res.residual > 1e-3)
+    free = np.where(np.arange(100) % 2 == 0, held, np.nan)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_rotation_y=free)
+    np.testing.assert_allclose(wrap_angle(res.rotation_y[0::2] - held[0::2]), 0.0, atol=1e-12)
+    np.testing.assert_allclose(wrap_angle(res.rotation_y[1::2] - ry[1::2]), 0.0, atol=1e-6)
+
+
 def test_degenerate_inputs_flag_failure_without_nan():
     loc, ry, dims, bl, br, alpha, up, _ = _scene(8, seed=6)
     bl, br, dims, alpha, up = bl.copy(), br.copy(), dims.copy(), alpha.copy(), up.copy()

@@ -127,3 +127,25 @@ def test_keypoint_strategies(detector, frames):
         assert out[other].shape == out["four"].shape
         assert not np.allclose(out[other][:, :3], out["four"][:, :3])
     assert four_aligned.shape == one_aligned.shape and not np.array_equal(four_aligned, one_aligned)
+
+
+def test_orientation_from_the_network_is_held(detector, frames):
+    """``orientation=network``: the observation angle is the network's, unchanged by the solve
+    and by alignment (which still moves the boxes); ``solve`` (the paper) re-estimates it."""
+    s = frames[3]
+    res = {}
+    try:
+        for orient in ("network", "solve"):
+            for mode in ("none", "screened"):
+                detector.set_options(orientation=orient, dense_alignment=mode)
+                res[orient, mode] = detector.detect(s.left, s.right, s.camera)
+        with pytest.raises(ValueError, match="orientation"):
+            detector.set_options(orientation="guess")
+    finally:
+        detector.set_options(orientation="solve", dense_alignment="screened")
+    a, b = res["network", "none"], res["network", "screened"]
+    assert len(a) == len(b) > 0
+    np.testing.assert_allclose([o.alpha for o in a], [o.alpha for o in b], atol=1e-9)
+    assert any(o.refined for o in b) and not np.allclose(_box3d(a)[:, 2], _box3d(b)[:, 2])
+    c = res["solve", "none"]
+    assert len(c) == len(a) and not np.allclose([o.alpha for o in a], [o.alpha for o in c], atol=1e-3)

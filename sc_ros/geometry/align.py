@@ -69,7 +69,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 location: np.ndarray, rotation_y: np.ndarray, *, box_left: np.ndarray | None = None,
                 box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
                 occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
-                screen: bool = True, cost: str = "sad",
+                screen: bool = True, solve_rotation: bool = True, cost: str = "sad",
                 search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 24,
                 fine_steps: int = 11, max_pixels: int = 300, min_pixels: int = 30) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
@@ -79,8 +79,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     ``box_right``/``u_p`` the other solver measurements, enabling the re-solve of x, y, theta;
     ``occluded`` (N,) precomputed screening flags (else ``screen`` runs Algorithm 1, or no
     screening when False); ``columns`` (N, 2) measured boundary-keypoint columns (pixels, left
-    image; a row with a non-finite entry falls back to the projected box). Occluded objects
-    are returned unchanged.
+    image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
+    False holds the observation angle in the re-solve (x, y from the measurements, theta from
+    alpha at the new position). Occluded objects are returned unchanged.
     """
     if cost not in ("sad", "ncc"):
         raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
@@ -178,10 +179,13 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
         br = np.asarray(box_right, dtype=np.float64).reshape(n, 4)[idx]
         up = None if u_p is None else np.asarray(u_p, dtype=np.float64).reshape(n)[idx]
         sol = solve_boxes(camera, R, br, up, d, alpha0,
-                          keypoint_index=None, fixed_z=z_new, init_location=loc_new, init_rotation_y=ry_new)
+                          keypoint_index=None, fixed_z=z_new, init_location=loc_new, init_rotation_y=ry_new,
+                          fixed_rotation_y=None if solve_rotation else ry_new)
         use = sol.valid & good
         loc_new = np.where(use[:, None], sol.location, loc_new)
         ry_new = np.where(use, sol.rotation_y, ry_new)
+        if not solve_rotation:  # theta was held at the slid position: alpha exactly as given
+            ry_new = alpha_to_ry(alpha0, loc_new[:, 0], loc_new[:, 2])
 
     out_loc = loc0.copy()
     out_ry = ry0.copy()

@@ -229,7 +229,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
                 u_p: np.ndarray | None, dims: np.ndarray, alpha: np.ndarray,
                 keypoint_index: np.ndarray | None = None, *, vertices: np.ndarray | None = None,
                 vertex_mask: np.ndarray | None = None, fixed_z: np.ndarray | None = None,
-                init_location: np.ndarray | None = None, init_rotation_y: np.ndarray | None = None,
+                fixed_rotation_y: np.ndarray | None = None, init_location: np.ndarray | None = None,
+                init_rotation_y: np.ndarray | None = None,
                 border_margin: float = 1.0, max_iterations: int = 12, step_tol: float = 1e-9,
                 ftol: float = 1e-6, tie_px: float = 0.5) -> SolveResult:
     """Solve the 3D boxes of all N objects of a frame at once.
@@ -240,6 +241,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     which bottom vertex ``u_p`` belongs to (default ``perspective_keypoint_index(alpha)``);
     ``vertices`` (N, 4, 2) optional bottom vertices 0..3 with ``vertex_mask`` (N, 4);
     ``fixed_z`` (N,) solve only x, y, theta with z held (used after dense alignment);
+    ``fixed_rotation_y`` (N,) hold theta (the network's orientation) and solve x, y, z; a
+    non-finite entry leaves that object's theta free;
     ``init_location`` (N, 3) / ``init_rotation_y`` (N,) override the initial guess.
     Iteration: at most ``max_iterations``; stops on an undamped step below ``step_tol``
     (metres / radians), a relative cost decrease below ``ftol``, or no descent left; edges whose
@@ -273,6 +276,11 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
         p[:, 2] = np.where(has, fz, p[:, 2])
         free[:, 2] = ~has
         ok_init |= has
+    if fixed_rotation_y is not None:
+        fr = _as(fixed_rotation_y, n)
+        hold = np.isfinite(fr)
+        p[:, 3] = np.where(hold, fr, p[:, 3])
+        free[:, 3] = ~hold
     n_used = mask.sum(axis=1)
     active = ok & ok_init & (n_used >= free.sum(axis=1))
     w = mask & active[:, None]
