@@ -19,6 +19,10 @@ stereo_centernet:
     max_detections: 50
     # Dense photometric alignment: none, all, or screened (visible only).
     dense_alignment: screened
+    # Keypoint constraints of the box solve (four = the paper).
+    keypoint_strategy: four
+    # Box yaw: solve (the paper; an unknown of the solve) or network (held).
+    orientation: solve
     # Alignment depth search half-range in metres.
     align_search_range: 3.0
     # Alignment coarse depth step in metres.

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-ALIGN_MODES = ("none", "all", "screened")
+from sc_ros.pipeline import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,10 @@ PARAMS: tuple[Param, ...] = (
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
     Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
           choices=ALIGN_MODES),
+    Param("keypoint_strategy", "four", "Keypoint constraints of the box solve (four = the paper).",
+          choices=KEYPOINT_STRATEGIES),
+    Param("orientation", "solve", "Box yaw: solve (the paper; an unknown of the solve) or network (held).",
+          choices=ORIENTATION_MODES),
     Param("align_search_range", 3.0, "Alignment depth search half-range in metres.", range=(0.05, 10.0)),
     Param("align_search_step", 0.1, "Alignment coarse depth step in metres.", range=(0.005, 1.0)),
     Param("class_names", ["Car", "Pedestrian", "Cyclist"],
