@@ -11,12 +11,14 @@ LIMIT=${LIMIT:-}
 SC=.venv/bin/sc-ros
 [ -d "$VAL/training" ] || $SC synth --out "$VAL" --frames 150 --seed 777 --val-fraction 1.0
 mkdir -p "$OUT"
-for cfg in "four screened" "four none" "four all" "one screened" "none screened" "all_vertices screened"; do
+# keypoints alignment orientation; the first line is the default setting.
+for cfg in "four screened solve" "four none solve" "four all solve" "one screened solve" "none screened solve" \
+           "all_vertices screened solve" "four screened network" "one screened network" "none screened network"; do
   set -- $cfg
-  name="kp-$1_align-$2"
+  name="kp-$1_align-$2_orient-$3"
   rm -rf "${OUT:?}/$name"
   $SC detect --checkpoint "$MODEL" --data "$VAL" --split val --out "$OUT/$name" --keypoints "$1" --align "$2" \
-    ${LIMIT:+--limit $LIMIT}
+    --orientation "$3" ${LIMIT:+--limit $LIMIT}
   $SC eval --gt "$VAL/training/label_2" --pred "$OUT/$name" --split "$VAL/ImageSets/val.txt" \
     --pred-right "$OUT/$name/right" --classes Car --json "$OUT/$name.json" > "$OUT/$name.txt"
 done

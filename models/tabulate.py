@@ -4,10 +4,12 @@ import json
 import sys
 from pathlib import Path
 
+DEFAULT_RUN = "kp-four_align-screened_orient-solve"  # the detector's default setting
+
 
 def main(out: str) -> None:
     runs = {p.stem: json.loads(p.read_text()) for p in sorted(Path(out).glob("kp-*.json"))}
-    main_run = runs.get("kp-four_align-screened")
+    main_run = runs.get(DEFAULT_RUN)
     if main_run:
         print("| metric (Car, IoU 0.7) | R40 Easy | R40 Mod | R40 Hard | R11 Easy | R11 Mod | R11 Hard |")
         print("|---|---|---|---|---|---|---|")
@@ -32,12 +34,14 @@ def main(out: str) -> None:
 
 
 def _strategies(runs: dict) -> None:
-    print("| keypoints | alignment | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 | AP_3D@0.5 Mod R40 | AP_2D Mod R40 |")
-    print("|---|---|---|---|---|---|")
+    print("| keypoints | alignment | orientation | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 | AP_3D@0.5 Mod R40 "
+          "| AP_2D Mod R40 |")
+    print("|---|---|---|---|---|---|---|")
     for name, r in runs.items():
-        kp, al = name[3:].split("_align-")
+        kp, rest = name[3:].split("_align-")
+        al, orient = rest.split("_orient-")
         c, lo = r["official"]["Car"], r["loose"]["Car"]
-        print(f"| {kp} | {al} | {c['3d']['R40']['moderate']:.2f} | {c['bev']['R40']['moderate']:.2f} | "
+        print(f"| {kp} | {al} | {orient} | {c['3d']['R40']['moderate']:.2f} | {c['bev']['R40']['moderate']:.2f} | "
               f"{lo['3d']['R40']['moderate']:.2f} | {c['bbox']['R40']['moderate']:.2f} |")
 
 

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sc_ros.pipeline import KEYPOINT_STRATEGIES
+from sc_ros.pipeline import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,9 +19,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="KITTI object root (with training/ and ImageSets/) or a subset dir")
     p.add_argument("--split", default=None, help="split file or name (e.g. val); default: every image")
     p.add_argument("--out", required=True, help="result folder")
-    p.add_argument("--align", choices=("none", "all", "screened"), default="screened")
+    p.add_argument("--align", choices=ALIGN_MODES, default="screened")
     p.add_argument("--keypoints", choices=KEYPOINT_STRATEGIES, default=None,
                    help="keypoint strategy at inference (default: the checkpoint's)")
+    p.add_argument("--orientation", choices=ORIENTATION_MODES, default=None,
+                   help="box yaw solved (the paper) or held at the network's (default: the detector's)")
     p.add_argument("--score-threshold", type=float, default=None)
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
@@ -40,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     opts = {"dense_alignment": args.align}
     if args.keypoints:
         opts["keypoint_strategy"] = args.keypoints
+    if args.orientation:
+        opts["orientation"] = args.orientation
     if args.score_threshold is not None:
         opts["score_threshold"] = args.score_threshold
     det = StereoDetector(args.checkpoint or default_model_path(), device=args.device, precision=args.precision,

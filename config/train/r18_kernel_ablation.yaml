@@ -1,5 +1,5 @@
 # Aspect-ratio kernel ablation (paper, "Ablation Studies"): two short from-scratch runs on the
-# 2-core CPU that differ only in model.kernel. A budget comparison (900 steps each), not a
+# 2-core CPU that differ only in model.kernel. A budget comparison (750 steps each), not a
 # converged result:
 #   sc-ros train --config config/train/r18_kernel_ablation.yaml --out runs/kernel_aspect
 #   sc-ros train --config config/train/r18_kernel_ablation.yaml --out runs/kernel_radius model.kernel=radius
@@ -15,7 +15,7 @@ model:
 data:
   source: synth
   seed: 0
-  frames: 1200
+  frames: 1000
   render_width: 621
   render_height: 188
   val_frames: 0
@@ -26,8 +26,8 @@ augment:
   scale_min: 0.8
   scale_max: 1.2
 train:
-  epochs: 3             # 900 steps of batch 4
-  lr_decay_epoch: 2.5   # x0.1 for the last 150 steps
+  epochs: 3             # 750 steps of batch 4
+  lr_decay_epoch: 2.6   # x0.1 for the last 100 steps
   batch_size: 4
   lr: 1.5e-4
   loss_weighting: uncertainty
