@@ -37,8 +37,6 @@ def run(args: argparse.Namespace) -> int:
     from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
     from sc_ros.pipeline import StereoDetector, default_model_path
 
-    ds = KittiObjectDataset(args.data, split=args.split, classes=None)
-    ids = ds.ids[: args.limit] if args.limit else ds.ids
     opts = {"dense_alignment": args.align}
     if args.keypoints:
         opts["keypoint_strategy"] = args.keypoints
@@ -46,8 +44,14 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.score_threshold is not None:
         opts["score_threshold"] = args.score_threshold
-    det = StereoDetector(args.checkpoint or default_model_path(), device=args.device, precision=args.precision,
-                         **opts)
+    try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)
+        ds = KittiObjectDataset(args.data, split=args.split, classes=None)
+        ids = ds.ids[: args.limit] if args.limit else ds.ids
+        det = StereoDetector(args.checkpoint or default_model_path(), device=args.device,
+                             precision=args.precision, **opts)
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     (out / "right").mkdir(parents=True, exist_ok=True)
     n_obj = 0
