@@ -23,3 +23,5 @@ for cfg in "four screened solve" "four none solve" "four all solve" "one screene
     --pred-right "$OUT/$name/right" --classes Car --json "$OUT/$name.json" > "$OUT/$name.txt"
 done
 .venv/bin/python models/tabulate.py "$OUT"
+echo
+.venv/bin/python models/error_analysis.py "$VAL/training/label_2" "$OUT/kp-four_align-screened_orient-solve"
