@@ -21,8 +21,8 @@ stereo_centernet:
     dense_alignment: screened
     # Keypoint constraints of the box solve (four = the paper).
     keypoint_strategy: four
-    # Box yaw: solve (the paper; an unknown of the solve) or network (held).
-    orientation: solve
+    # Box yaw: network (held at the network's angle) or solve (the paper).
+    orientation: network
     # Alignment depth search half-range in metres.
     align_search_range: 3.0
     # Alignment coarse depth step in metres.

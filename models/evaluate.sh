@@ -12,8 +12,9 @@ SC=.venv/bin/sc-ros
 [ -d "$VAL/training" ] || $SC synth --out "$VAL" --frames 150 --seed 777 --val-fraction 1.0
 mkdir -p "$OUT"
 # keypoints alignment orientation; the first line is the default setting.
-for cfg in "four screened solve" "four none solve" "four all solve" "one screened solve" "none screened solve" \
-           "all_vertices screened solve" "four screened network" "one screened network" "none screened network"; do
+for cfg in "four screened network" "four none network" "four all network" "one screened network" \
+           "none screened network" "all_vertices screened network" "four screened solve" "four none solve" \
+           "one screened solve" "none screened solve" "all_vertices screened solve"; do
   set -- $cfg
   name="kp-$1_align-$2_orient-$3"
   rm -rf "${OUT:?}/$name"
@@ -24,4 +25,4 @@ for cfg in "four screened solve" "four none solve" "four all solve" "one screene
 done
 .venv/bin/python models/tabulate.py "$OUT"
 echo
-.venv/bin/python models/error_analysis.py "$VAL/training/label_2" "$OUT/kp-four_align-screened_orient-solve"
+.venv/bin/python models/error_analysis.py "$VAL/training/label_2" "$OUT/kp-four_align-screened_orient-network"

@@ -4,7 +4,7 @@ import json
 import sys
 from pathlib import Path
 
-DEFAULT_RUN = "kp-four_align-screened_orient-solve"  # the detector's default setting
+DEFAULT_RUN = "kp-four_align-screened_orient-network"  # the detector's default setting
 
 
 def main(out: str) -> None:

@@ -36,7 +36,7 @@ PARAMS: tuple[Param, ...] = (
           choices=ALIGN_MODES),
     Param("keypoint_strategy", "four", "Keypoint constraints of the box solve (four = the paper).",
           choices=KEYPOINT_STRATEGIES),
-    Param("orientation", "solve", "Box yaw: solve (the paper; an unknown of the solve) or network (held).",
+    Param("orientation", "network", "Box yaw: network (held at the network's angle) or solve (the paper).",
           choices=ORIENTATION_MODES),
     Param("align_search_range", 3.0, "Alignment depth search half-range in metres.", range=(0.05, 10.0)),
     Param("align_search_step", 0.1, "Alignment coarse depth step in metres.", range=(0.005, 1.0)),

@@ -26,10 +26,11 @@ Stages (timed in ``last_timing``, milliseconds):
      the 7-constraint solve; feeding every vertex row into the solve carries the vertex
      regression error (the v rows especially: a bottom vertex's row fixes depth through
      the ground plane) into x, z and theta, and measured worse (models/README.md).
-   Orientation (``orientation``): ``solve`` (the paper: theta is an unknown of the solve,
-   started from the network's alpha) or ``network`` (theta held at the network's alpha
-   plus the ray angle; x, y, z solved). Measured on the synthetic sets, the network's angle
-   is closer to the truth than the solved one (models/README.md).
+   Orientation (``orientation``): ``network`` (default: theta held at the network's alpha
+   plus the ray angle; x, y, z solved) or ``solve`` (the paper: theta is a fourth unknown
+   of the solve, started from the network's alpha). A departure from the paper, chosen on
+   a tuning set and confirmed on the val set: the network's angle is closer to the truth
+   than the solved one, and holding it nearly doubles AP_3D (models/README.md).
 5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``.
@@ -123,7 +124,7 @@ class StereoDetector:
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_range": 3.0,
-            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints, "orientation": "solve",
+            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints, "orientation": "network",
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)

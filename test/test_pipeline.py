@@ -142,7 +142,7 @@ def test_orientation_from_the_network_is_held(detector, frames):
         with pytest.raises(ValueError, match="orientation"):
             detector.set_options(orientation="guess")
     finally:
-        detector.set_options(orientation="solve", dense_alignment="screened")
+        detector.set_options(orientation="network", dense_alignment="screened")
     a, b = res["network", "none"], res["network", "screened"]
     assert len(a) == len(b) > 0
     np.testing.assert_allclose([o.alpha for o in a], [o.alpha for o in b], atol=1e-9)
