@@ -57,6 +57,8 @@ from sc_ros.geometry.solver import solve_boxes
 ALIGN_MODES = ("none", "all", "screened")
 KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
 ORIENTATION_MODES = ("solve", "network")
+_CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATEGIES,
+            "orientation": ORIENTATION_MODES}
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
 
@@ -142,12 +144,8 @@ class StereoDetector:
                 continue
             if k not in self.options:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
-            if k == "dense_alignment" and v not in ALIGN_MODES:
-                raise ValueError(f"dense_alignment must be one of {ALIGN_MODES}, got {v!r}")
-            if k == "orientation" and v not in ORIENTATION_MODES:
-                raise ValueError(f"orientation must be one of {ORIENTATION_MODES}, got {v!r}")
-            if k == "keypoint_strategy" and v not in KEYPOINT_STRATEGIES:
-                raise ValueError(f"keypoint_strategy must be one of {KEYPOINT_STRATEGIES}, got {v!r}")
+            if k in _CHOICES and v not in _CHOICES[k]:
+                raise ValueError(f"{k} must be one of {_CHOICES[k]}, got {v!r}")
             self.options[k] = v
 
     # ---- public entries ---------------------------------------------------------------------
@@ -249,10 +247,9 @@ class StereoDetector:
             if four and strategy in ("four", "all_vertices"):
                 # The paper's "four": the predicted boundary vertices (those the solved box puts
                 # leftmost and rightmost) bound the aligned region; undetected ones fall back.
-                il, ir = boundary_vertex_indices(cam, d.dims[idx], loc[idx], ry[idx])
-                cu = verts[idx[:, None], np.stack([il, ir], axis=1), 0]
-                cok = d.vertex_scores[idx[:, None], np.stack([il, ir], axis=1)] >= thr
-                columns = np.where(cok, cu, np.nan)
+                ends = np.stack(boundary_vertex_indices(cam, d.dims[idx], loc[idx], ry[idx]), axis=1)
+                cok = d.vertex_scores[idx[:, None], ends] >= thr
+                columns = np.where(cok, verts[idx[:, None], ends, 0], np.nan)
             res = align_boxes(cam, left, right, d.dims[idx], loc[idx], ry[idx], box_left=bl[idx],
                               box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
                               solve_rotation=not hold,
