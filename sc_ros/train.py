@@ -104,6 +104,8 @@ DEFAULTS: dict = {
         "val_every": 0,
         "max_steps": 0,          # stop after this many steps in total (0: the whole schedule)
         "pretrained": None,      # local ImageNet weights for the trunk
+        "init": None,            # a checkpoint whose network weights start the run (fine-tuning;
+                                 # fresh optimizer, schedule and step count, unlike resume)
     },
     "out_dir": "runs/train",
 }
@@ -297,6 +299,9 @@ class Trainer:
         model = StereoCenterNet(self.cfg)
         if tr.get("pretrained") and resume is None:
             model.load_pretrained(tr["pretrained"])
+        if tr.get("init") and resume is None:
+            init = read_checkpoint(tr["init"])
+            load_state_strict(model, init["model"], where=f"train.init {tr['init']}")
         if self.distributed and self.device.type == "cuda":
             model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
         model.to(self.device)
@@ -537,6 +542,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                          "OUT_DIR/last.pt when it exists")
     parser.add_argument("--out", help="output folder (overrides out_dir)")
     parser.add_argument("--pretrained", help="local ImageNet weights for the backbone trunk (strict)")
+    parser.add_argument("--init", help="checkpoint (training or release) whose weights start a new run")
     parser.add_argument("--quiet", action="store_true", help="no progress bar even on a terminal")
     parser.add_argument("overrides", nargs="*", metavar="section.key=value",
                         help="config overrides, e.g. train.batch_size=8 model.kernel=radius")
@@ -558,6 +564,8 @@ def run(args: argparse.Namespace) -> int:
             config["out_dir"] = args.out
         if args.pretrained:
             config["train"]["pretrained"] = args.pretrained
+        if args.init:
+            config["train"]["init"] = args.init
         if args.resume == "auto":
             last = Path(config["out_dir"]) / "last.pt"
             if last.is_file():

@@ -181,12 +181,39 @@ def test_occluded_objects_left_untouched():
     assert res.rotation_y[1] == ry[1] and not res.refined[1] and res.depth_shift[1] == 0.0
     assert res.refined[0] and res.refined[2]
     assert np.all(np.abs(res.location[[0, 2], 2] - loc[[0, 2], 2]) < 0.2)
-    # Without screening the hidden car is "aligned" too (against its occluder's pixels).
-    res2 = align_boxes(CAM, left, right, dims, loc0, ry, screen=False)
+    # Without screening and masking the hidden car is "aligned" too (against its occluder's
+    # pixels); with masking alone its pixels inside the nearer box are dropped, too few remain.
+    res2 = align_boxes(CAM, left, right, dims, loc0, ry, screen=False, mask_occluders=False)
     assert res2.refined[1] and not res2.occluded.any()
+    res2m = align_boxes(CAM, left, right, dims, loc0, ry, screen=False)
+    assert not res2m.refined[1] and res2m.n_pixels[1] < res2.n_pixels[1]
     # Precomputed flags are honoured.
     res3 = align_boxes(CAM, left, right, dims, loc0, ry, occluded=np.array([True, False, False]))
     np.testing.assert_array_equal(res3.location[0], loc0[0])
+
+
+def test_pixels_behind_a_nearer_object_are_masked():
+    """A car at 20 m half hidden behind one at 10 m (not screened: one end column is free).
+    Dropping the pixels inside the nearer car's box leaves fewer pixels and a depth within
+    3 cm; matching them too pulls the estimate off (their disparity is the occluder's)."""
+    masked, unmasked = [], []
+    for xfar in (3.0, 4.0):
+        loc = np.array([[0.0, 1.65, 10.0], [xfar, 1.65, 20.0]])
+        ry = np.array([0.3, 1.2])
+        dims = np.tile(CAR, (2, 1))
+        left = render(CAM, "left", dims, loc, ry, seed=3)
+        right = render(CAM, "right", dims, loc, ry, seed=3)
+        bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+        for dz in (1.5, -1.5):
+            loc0 = _slide(CAM, loc, loc[:, 2] + np.array([1.0, dz]))
+            a = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl)
+            b = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, mask_occluders=False)
+            assert not a.occluded.any() and a.refined.all() and b.refined.all()
+            assert a.n_pixels[1] < b.n_pixels[1] and a.n_pixels[0] == b.n_pixels[0]
+            masked.append(abs(a.location[1, 2] - loc[1, 2]))
+            unmasked.append(abs(b.location[1, 2] - loc[1, 2]))
+    assert max(masked) < 0.03, masked
+    assert np.mean(unmasked) > 2 * np.mean(masked), (masked, unmasked)
 
 
 def test_bad_input():

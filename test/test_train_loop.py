@@ -124,6 +124,31 @@ def test_resume_gives_the_same_next_loss(tmp_path):
     assert meta["step"] == 5 and meta["class_names"] == ("Car",)
 
 
+def test_init_starts_a_new_run_from_checkpoint_weights(tmp_path):
+    """``train.init``: the weights of a checkpoint (here one written after 3 steps) start a
+    fresh run (step 0, new optimizer); a checkpoint of another network is refused by name."""
+    from sc_ros.model.checkpoint import CheckpointError
+
+    src = BoxSource(4, 128, 64)
+    base = config(tmp_path / "a", max_steps=3)
+    base["model"].update(input_width=128, input_height=64)
+    train.Trainer(copy.deepcopy(base), source=src, augment=shift_augment, quiet=True).run()
+    ckpt = read_checkpoint(tmp_path / "a" / "last.pt")
+    init_cfg = copy.deepcopy(base)
+    init_cfg["out_dir"] = str(tmp_path / "b")
+    init_cfg["train"]["init"] = str(tmp_path / "a" / "last.pt")
+    tr = train.Trainer(init_cfg, source=src, augment=shift_augment, quiet=True)
+    assert tr.step == 0 and not tr.optimizer.state
+    state = tr.model.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in ckpt["model"].items())
+    fresh = train.Trainer(copy.deepcopy(base), source=src, augment=shift_augment, quiet=True).model.state_dict()
+    assert any(not torch.equal(fresh[k], v) for k, v in ckpt["model"].items())
+    other = copy.deepcopy(init_cfg)
+    other["model"]["class_names"] = ["Car", "Pedestrian"]
+    with pytest.raises(CheckpointError, match="train.init"):
+        train.Trainer(other, source=src, augment=shift_augment, quiet=True)
+
+
 def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

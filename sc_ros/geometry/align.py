@@ -8,6 +8,11 @@ For every object the occlusion screening marks visible:
    projecting leftmost and rightmost). The lower half shows the body, not glass or sky.
    The boundary columns are those of the current 3D box projected, unless ``columns`` gives
    measured ones (the network's boundary-vertex predictions, the paper's "four" strategy).
+   Pixels inside the left box of another object nearer the camera are dropped
+   (``mask_occluders``): they may show the occluder, which pulls the match towards its depth.
+   Measured on the synthetic val set (``models/README.md``), the grid density matters: more
+   pixels average out the sensor noise of the near-uniform paint, so the cap is 2000, not
+   a few hundred.
 2. **Per-pixel depth offsets**: each pixel's ray is intersected with the two vertical faces
    of the current 3D box that meet at the vertex nearest the camera (the visible faces); the
    entry point is the farther of the two plane hits (slab rule for a convex box). A pixel
@@ -71,7 +76,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
                 screen: bool = True, solve_rotation: bool = True, cost: str = "sad",
                 search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 24,
-                fine_steps: int = 11, max_pixels: int = 300, min_pixels: int = 30) -> AlignResult:
+                fine_steps: int = 11, max_pixels: int = 2000, min_pixels: int = 30,
+                mask_occluders: bool = True) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -81,7 +87,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     screening when False); ``columns`` (N, 2) measured boundary-keypoint columns (pixels, left
     image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
-    alpha at the new position). Occluded objects are returned unchanged.
+    alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
+    nearer object (by > 0.5 m). Occluded objects are returned unchanged.
     """
     if cost not in ("sad", "ncc"):
         raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
@@ -116,6 +123,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
 
     # 1. pixel grids, padded to M.
     us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols)
+    if mask_occluders:
+        valid &= ~_covered(us, vs, L[:, 2], bl, loc0[:, 2])
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -258,6 +267,15 @@ def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns
         vs[k, :cnt] = np.repeat(gv, ku[k])
         valid[k, :cnt] = True
     return us, vs, valid
+
+
+def _covered(us, vs, z, boxes_all, z_all):
+    """(K, M): pixel (us, vs) of object k lies inside the left box of another object nearer the
+    camera (z smaller by more than 0.5 m) -- it may show the occluder, not object k."""
+    u, v = us[:, :, None], vs[:, :, None]
+    inside = (u >= boxes_all[:, 0]) & (u <= boxes_all[:, 2]) & (v >= boxes_all[:, 1]) & (v <= boxes_all[:, 3])
+    nearer = z_all[None, :] < z[:, None] - 0.5                                  # (K, N)
+    return np.any(inside & nearer[:, None, :], axis=2)
 
 
 def _depth_offsets(camera: StereoCamera, dims, loc, ry, A, B, valid):
