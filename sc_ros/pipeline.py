@@ -219,19 +219,12 @@ class StereoDetector:
             cx, cy = (bl[:, 0] + bl[:, 2]) / 2, bl[:, 3]
             z = d.depth
             init = cam.backproject_left(cx, cy, z)
-        sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
-                          init_location=init)
-        loc, ry = sol.location, sol.rotation_y
+        # orientation "network" holds the network's observation angle: theta = alpha + the
+        # ray angle follows the solved position (one solve of x, y, z); "solve" frees theta.
         hold = self.options["orientation"] == "network"
-        if hold:
-            # Hold the network's orientation: theta = alpha + the ray angle at the solved
-            # position, x, y, z re-solved from the same constraints, theta then re-derived
-            # from alpha at the new position (a ray-angle change of ~1e-3 rad).
-            ry_net = np.where(sol.valid, box3d.alpha_to_ry(d.alpha, loc[:, 0], loc[:, 2]), np.nan)
-            sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
-                              init_location=np.where(sol.valid[:, None], loc, np.nan), fixed_rotation_y=ry_net)
-            loc = sol.location
-            ry = box3d.alpha_to_ry(d.alpha, loc[:, 0], loc[:, 2])  # alpha exactly the network's
+        sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
+                          init_location=init, fixed_alpha=d.alpha if hold else None)
+        loc, ry = sol.location, sol.rotation_y
         tb = time.perf_counter()
         good = sol.valid & np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
         occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)

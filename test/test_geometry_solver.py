@@ -166,6 +166,24 @@ def test_fixed_rotation():
     np.testing.assert_allclose(wrap_angle(res.rotation_y[1::2] - ry[1::2]), 0.0, atol=1e-6)
 
 
+def test_fixed_alpha():
+    """A held observation angle: theta follows the solved position (alpha exactly the given
+    one), exact with the true alpha; NaN entries leave theta free."""
+    loc, ry, dims, bl, br, alpha, up, _ = _scene(100, seed=6)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_alpha=alpha)
+    _check_exact(res, loc, ry)
+    held = wrap_angle(alpha + 0.1)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_alpha=held)
+    assert res.valid.all() and np.all(res.residual > 1e-3)
+    np.testing.assert_allclose(wrap_angle(res.alpha - held), 0.0, atol=1e-9)
+    np.testing.assert_allclose(wrap_angle(res.rotation_y - held - np.arctan2(res.location[:, 0],
+                                                                            res.location[:, 2])), 0.0, atol=1e-9)
+    free = np.where(np.arange(100) % 2 == 0, held, np.nan)
+    res = solve_boxes(CAM, bl, br, up, dims, alpha, fixed_alpha=free)
+    np.testing.assert_allclose(wrap_angle(res.alpha[0::2] - held[0::2]), 0.0, atol=1e-9)
+    np.testing.assert_allclose(wrap_angle(res.rotation_y[1::2] - ry[1::2]), 0.0, atol=1e-6)
+
+
 def test_degenerate_inputs_flag_failure_without_nan():
     loc, ry, dims, bl, br, alpha, up, _ = _scene(8, seed=6)
     bl, br, dims, alpha, up = bl.copy(), br.copy(), dims.copy(), alpha.copy(), up.copy()

@@ -75,8 +75,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
                 occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
                 screen: bool = True, solve_rotation: bool = True, cost: str = "sad",
-                search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 24,
-                fine_steps: int = 11, max_pixels: int = 2000, min_pixels: int = 30,
+                search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 12,
+                fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
@@ -189,12 +189,10 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
         up = None if u_p is None else np.asarray(u_p, dtype=np.float64).reshape(n)[idx]
         sol = solve_boxes(camera, R, br, up, d, alpha0,
                           keypoint_index=None, fixed_z=z_new, init_location=loc_new, init_rotation_y=ry_new,
-                          fixed_rotation_y=None if solve_rotation else ry_new)
+                          fixed_alpha=None if solve_rotation else alpha0)
         use = sol.valid & good
         loc_new = np.where(use[:, None], sol.location, loc_new)
         ry_new = np.where(use, sol.rotation_y, ry_new)
-        if not solve_rotation:  # theta was held at the slid position: alpha exactly as given
-            ry_new = alpha_to_ry(alpha0, loc_new[:, 0], loc_new[:, 2])
 
     out_loc = loc0.copy()
     out_ry = ry0.copy()
@@ -272,10 +270,15 @@ def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns
 def _covered(us, vs, z, boxes_all, z_all):
     """(K, M): pixel (us, vs) of object k lies inside the left box of another object nearer the
     camera (z smaller by more than 0.5 m) -- it may show the occluder, not object k."""
-    u, v = us[:, :, None], vs[:, :, None]
-    inside = (u >= boxes_all[:, 0]) & (u <= boxes_all[:, 2]) & (v >= boxes_all[:, 1]) & (v <= boxes_all[:, 3])
-    nearer = z_all[None, :] < z[:, None] - 0.5                                  # (K, N)
-    return np.any(inside & nearer[:, None, :], axis=2)
+    out = np.zeros(us.shape, dtype=bool)
+    lo_u, hi_u = us.min(axis=1), us.max(axis=1)
+    lo_v, hi_v = vs.min(axis=1), vs.max(axis=1)
+    for j in np.where(np.all(np.isfinite(boxes_all), axis=1) & np.isfinite(z_all))[0]:
+        b = boxes_all[j]
+        # Only the farther objects whose pixel range meets box j (few pairs per frame).
+        for k in np.where((z > z_all[j] + 0.5) & (hi_u >= b[0]) & (lo_u <= b[2]) & (hi_v >= b[1]) & (lo_v <= b[3]))[0]:
+            out[k] |= (us[k] >= b[0]) & (us[k] <= b[2]) & (vs[k] >= b[1]) & (vs[k] <= b[3])
+    return out
 
 
 def _depth_offsets(camera: StereoCamera, dims, loc, ry, A, B, valid):

@@ -170,8 +170,13 @@ class _Model:
     """Predictions and Jacobians of the 15 constraint rows (plus the box edges' runner-up
     corners) for a batch of boxes with fixed dims."""
 
-    def __init__(self, camera: StereoCamera, dims: np.ndarray, keypoint_index: np.ndarray):
+    def __init__(self, camera: StereoCamera, dims: np.ndarray, keypoint_index: np.ndarray,
+                 tied_alpha: np.ndarray | None = None):
         off = corner_offsets(dims)                          # (N, 8, 3)
+        # Objects with a finite tied alpha have theta = alpha + arctan2(x, z): theta follows
+        # the position and its Jacobian column is folded into x and z (chain rule).
+        self.tie = None if tied_alpha is None else np.isfinite(tied_alpha)
+        self.tied_alpha = None if tied_alpha is None else np.where(self.tie, tied_alpha, 0.0)
         self.ox, self.oy, self.oz = off[..., 0], off[..., 1], off[..., 2]
         PP = np.vstack([camera.P_left, camera.P_right])     # (6, 4)
         self.PT = PP[:, :3].T.copy()
@@ -186,10 +191,17 @@ class _Model:
         self.base48 = (np.arange(n) * 48)[:, None]
         self.base8 = (np.arange(n) * 8)[:, None]
 
+    def theta(self, p: np.ndarray) -> np.ndarray:
+        """The yaw of each box at parameters ``p`` (N, 4): p[:, 3], or tied to alpha."""
+        if self.tie is None:
+            return p[:, 3]
+        return np.where(self.tie, self.tied_alpha + np.arctan2(p[:, 0], p[:, 2]), p[:, 3])
+
     def evaluate(self, p: np.ndarray):
         """(pred (N, 21), J (N, 21, 4), min corner depth (N,), corner group of rows 0..5 (N, 6))."""
         n = len(p)
-        c, s = np.cos(p[:, 3:4]), np.sin(p[:, 3:4])
+        theta = self.theta(p)
+        c, s = np.cos(theta[:, None]), np.sin(theta[:, None])
         X = np.empty((n, 8, 3))
         rx = self.ox * c + self.oz * s                     # rotated corner offsets (N, 8)
         rz = self.oz * c - self.ox * s
@@ -220,6 +232,11 @@ class _Model:
         J[..., :3] = (self.num - pred[..., None] * self.den) / den[..., None]
         fc = corner + self.base8
         J[..., 3] = J[..., 0] * rz.take(fc) - J[..., 2] * rx.take(fc)
+        if self.tie is not None and self.tie.any():
+            r2 = p[:, 0] ** 2 + p[:, 2] ** 2
+            t = self.tie[:, None]
+            J[..., 0] += np.where(t, J[..., 3] * (p[:, 2] / r2)[:, None], 0.0)
+            J[..., 2] -= np.where(t, J[..., 3] * (p[:, 0] / r2)[:, None], 0.0)
         group = np.where(_U_ROW, corner[:, :6] % 4, corner[:, :6])
         depth = H[..., _VAL_DEN[::2]].min(axis=(1, 2))
         return pred, J, depth, group
@@ -229,8 +246,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
                 u_p: np.ndarray | None, dims: np.ndarray, alpha: np.ndarray,
                 keypoint_index: np.ndarray | None = None, *, vertices: np.ndarray | None = None,
                 vertex_mask: np.ndarray | None = None, fixed_z: np.ndarray | None = None,
-                fixed_rotation_y: np.ndarray | None = None, init_location: np.ndarray | None = None,
-                init_rotation_y: np.ndarray | None = None,
+                fixed_rotation_y: np.ndarray | None = None, fixed_alpha: np.ndarray | None = None,
+                init_location: np.ndarray | None = None, init_rotation_y: np.ndarray | None = None,
                 border_margin: float = 1.0, max_iterations: int = 12, step_tol: float = 1e-9,
                 ftol: float = 1e-6, tie_px: float = 0.5) -> SolveResult:
     """Solve the 3D boxes of all N objects of a frame at once.
@@ -242,7 +259,9 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     ``vertices`` (N, 4, 2) optional bottom vertices 0..3 with ``vertex_mask`` (N, 4);
     ``fixed_z`` (N,) solve only x, y, theta with z held (used after dense alignment);
     ``fixed_rotation_y`` (N,) hold theta (the network's orientation) and solve x, y, z; a
-    non-finite entry leaves that object's theta free;
+    non-finite entry leaves that object's theta free; ``fixed_alpha`` (N,) hold the observation
+    angle instead (theta = alpha + arctan2(x, z) follows the solved position, so the returned
+    alpha is exactly the given one), non-finite entries free;
     ``init_location`` (N, 3) / ``init_rotation_y`` (N,) override the initial guess.
     Iteration: at most ``max_iterations``; stops on an undamped step below ``step_tol``
     (metres / radians), a relative cost decrease below ``ftol``, or no descent left; edges whose
@@ -281,11 +300,15 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
         hold = np.isfinite(fr)
         p[:, 3] = np.where(hold, fr, p[:, 3])
         free[:, 3] = ~hold
+    tied = None
+    if fixed_alpha is not None:
+        tied = np.where(ok, _as(fixed_alpha, n), np.nan)
+        free[:, 3] &= ~np.isfinite(tied)
     n_used = mask.sum(axis=1)
     active = ok & ok_init & (n_used >= free.sum(axis=1))
     w = mask & active[:, None]
 
-    model = _Model(camera, dims, kp)
+    model = _Model(camera, dims, kp, tied)
     p, cost, J, converged, iters = _gauss_newton(model, p, m, w, free, active, max_iterations, step_tol,
                                                  ftol, tie_px)
     eye = np.eye(4)
@@ -299,6 +322,7 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     n_c = np.where(active, w.sum(axis=1), mask.sum(axis=1))
     rms = np.sqrt(np.where(np.isfinite(cost), cost, 0.0) / np.maximum(n_c, 1))
     rms = np.where(active & np.isfinite(cost), rms, np.inf)
+    p[:, 3] = model.theta(p)
     p = np.where(np.isfinite(p), p, 0.0)
     ry = wrap_angle(p[:, 3])
     loc = p[:, :3].copy()
