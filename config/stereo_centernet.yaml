@@ -23,10 +23,10 @@ stereo_centernet:
     keypoint_strategy: four
     # Box yaw: network (held at the network's angle) or solve (the paper).
     orientation: network
-    # Alignment depth search half-range in metres.
-    align_search_range: 3.0
-    # Alignment coarse depth step in metres.
-    align_search_step: 0.1
+    # Alignment search half-range in disparity pixels.
+    align_search_px: 4.0
+    # Alignment coarse disparity step in pixels.
+    align_search_step_px: 0.75
     # Classes to publish (a subset of the model's classes).
     class_names: [Car, Pedestrian, Cyclist]
     # Lifetime of published markers in seconds (0 = forever).

@@ -98,8 +98,8 @@ class StereoDetector:
     :meth:`set_options`, except ``precision``/``input_size``): ``score_threshold`` (centre
     heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
-    ``align_search_range`` (m), ``align_search_step`` (m, the coarse step at the object's
-    depth, converted to a disparity step), ``keypoint_strategy`` (four | one | none |
+    ``align_search_px`` (disparity pixels either side of the solved box's),
+    ``align_search_step_px`` (the coarse disparity step), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``class_priors`` (name -> (L, W, H) m)
     overriding the checkpoint's.
@@ -125,8 +125,8 @@ class StereoDetector:
         self.predictor = Predictor(model, cfg, precision=precision, device=device)
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
-            "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_range": 3.0,
-            "align_search_step": 0.1, "keypoint_strategy": cfg.keypoints, "orientation": "network",
+            "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
+            "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints, "orientation": "network",
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -233,9 +233,6 @@ class StereoDetector:
         mode = self.options["dense_alignment"]
         if mode != "none" and good.any():
             idx = np.where(good)[0]
-            z_med = float(np.median(loc[idx, 2]))
-            disp = cam.fx * cam.baseline / max(z_med, 1e-3)
-            step_px = max(0.05, disp * float(self.options["align_search_step"]) / max(z_med, 1e-3))
             columns = None
             if four and strategy in ("four", "all_vertices"):
                 # The paper's "four": the predicted boundary vertices (those the solved box puts
@@ -247,8 +244,8 @@ class StereoDetector:
                               box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
                               solve_rotation=not hold,
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
-                              search_range=float(self.options["align_search_range"]),
-                              coarse_step_px=min(step_px, 2.0))
+                              search_px=float(self.options["align_search_px"]),
+                              coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64)
             loc = loc.copy()
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined

@@ -133,6 +133,20 @@ def test_alignment_recovers_depth(scenes, cost):
     assert np.median(x_err) < 0.05
 
 
+def test_search_range_is_in_disparity_pixels(scenes):
+    """Starts 3 px of disparity off (at 10-40 m): found with the default +-4 px; a +-1 px
+    search moves the box by at most 1 px plus one coarse step (2/3 px here: 4 hypotheses),
+    towards the truth."""
+    left, right, dims, loc, ry, _ = scenes[1]
+    fb = CAM.fx * CAM.baseline
+    loc0 = _slide(CAM, loc, fb / (fb / loc[:, 2] - 3.0))
+    res = align_boxes(CAM, left, right, dims, loc0, ry)
+    assert res.refined.all() and np.all(np.abs(fb / res.location[:, 2] - fb / loc[:, 2]) < 0.3)
+    narrow = align_boxes(CAM, left, right, dims, loc0, ry, search_px=1.0)
+    moved = fb / narrow.location[:, 2] - fb / loc0[:, 2]
+    assert np.all(moved > 0.9) and np.all(moved < 1.0 + 2.0 / 3.0 + 1e-6), moved
+
+
 def test_alignment_then_resolve_with_measurements(scenes):
     errs, th = [], []
     for left, right, dims, loc, ry, loc0 in scenes[:2]:
@@ -175,7 +189,8 @@ def test_occluded_objects_left_untouched():
     left = render(CAM, "left", dims, loc, ry, seed=5)
     right = render(CAM, "right", dims, loc, ry, seed=5)
     loc0 = _slide(CAM, loc, loc[:, 2] + rng.uniform(1.5, 2.5, 3))
-    res = align_boxes(CAM, left, right, dims, loc0, ry, screen=True)
+    # Starts 1.5-2.5 m off at 9 m are ~8 px of disparity: the search range given in metres.
+    res = align_boxes(CAM, left, right, dims, loc0, ry, screen=True, search_range=3.0)
     assert res.occluded.tolist() == [False, True, False]
     np.testing.assert_array_equal(res.location[1], loc0[1])
     assert res.rotation_y[1] == ry[1] and not res.refined[1] and res.depth_shift[1] == 0.0

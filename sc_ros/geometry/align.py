@@ -23,11 +23,11 @@ For every object the occlusion screening marks visible:
    right image sampled bilinearly where the point at depth ``z + dz_i`` on each pixel's ray
    projects (the full P matrices; for a rectified pair this is the column ``u - d`` with
    ``d = f*b / (z + dz_i)``).
-4. **Search**: coarse hypotheses spaced uniformly in disparity over ``z +- search_range``
-   metres, ``coarse_step_px`` apart (at most ``max_coarse`` of them, so near objects get a
-   coarser step), then ``fine_steps`` hypotheses spanning one coarse step either side of the
-   best with the offsets recomputed there, then a parabola through the best fine cost and
-   its neighbours for sub-step precision.
+4. **Search**: coarse hypotheses spaced uniformly in disparity over the start's disparity
+   ``+- search_px`` (or over ``z +- search_range`` metres when that is given),
+   ``coarse_step_px`` apart (at most ``max_coarse`` of them), then ``fine_steps`` hypotheses
+   spanning one coarse step either side of the best with the offsets recomputed there, then
+   a parabola through the best fine cost and its neighbours for sub-step precision.
 5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
    (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
    the viewing ray of its bottom centre (its left-image position kept) with alpha unchanged.
@@ -75,7 +75,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
                 occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
                 screen: bool = True, solve_rotation: bool = True, cost: str = "sad",
-                search_range: float = 4.0, coarse_step_px: float = 1.0, max_coarse: int = 12,
+                search_px: float = 4.0, search_range: float | None = None, coarse_step_px: float = 0.75,
+                max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
@@ -139,8 +140,15 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     # coarse best.
     z0 = L[:, 2]
     fb = camera.fx * camera.baseline
-    zmin = np.maximum(z0 - search_range, 1.0)
-    zmax = z0 + search_range
+    if search_range is not None:
+        zmin = np.maximum(z0 - search_range, 1.0)
+        zmax = z0 + search_range
+    else:
+        # In disparity: the start's error is a few pixels of box-edge disparity at any depth
+        # (metres would be too wide near and too narrow far). At most half the disparity off.
+        d0 = fb / z0
+        zmin = np.maximum(fb / (d0 + search_px), 1.0)
+        zmax = fb / np.maximum(d0 - search_px, 0.5 * d0)
     span_px = fb / zmin - fb / zmax
     hc = np.clip(np.ceil(span_px / coarse_step_px).astype(np.int64) + 1, 3, max_coarse)
     H = int(hc.max())
