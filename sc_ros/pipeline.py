@@ -195,9 +195,12 @@ class StereoDetector:
             return []
         ta = time.perf_counter()
         W, H = cam.width, cam.height
-        bl = box3d.clip_boxes(d.box_left / s, W, H)
-        br = box3d.clip_boxes(d.box_right / s, W, H)
-        verts = d.vertices / s
+        # Network-input pixels back to camera pixels with the resize's pixel-centre convention
+        # (u_in + 0.5 = s (u + 0.5), as StereoCamera.scaled and cv2.resize): dividing by s alone
+        # puts every coordinate 0.5/s - 0.5 px (0.5 px at half size) up and left.
+        bl = box3d.clip_boxes(_unscale(d.box_left, s), W, H)
+        br = box3d.clip_boxes(_unscale(d.box_right, s), W, H)
+        verts = _unscale(d.vertices, s)
         thr = float(self.options["keypoint_threshold"])
         strategy = self.options["keypoint_strategy"]
         if d.vertices.shape[1] == 0:
@@ -262,6 +265,11 @@ class StereoDetector:
                                 box_right=br[i], dims=d.dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out
+
+
+def _unscale(coords: np.ndarray, s: float) -> np.ndarray:
+    """Pixel coordinates in the network input (scale ``s``) -> camera pixels."""
+    return (np.asarray(coords, dtype=np.float64) + 0.5) / s - 0.5
 
 
 def _check_pair(left: np.ndarray, right: np.ndarray, cam: StereoCamera) -> None:

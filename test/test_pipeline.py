@@ -153,3 +153,18 @@ def test_orientation_from_the_network_is_held(detector, frames):
     assert any(o.refined for o in b) and not np.allclose(_box3d(a)[:, 2], _box3d(b)[:, 2])
     c = res["solve", "none"]
     assert len(c) == len(a) and not np.allclose([o.alpha for o in a], [o.alpha for o in c], atol=1e-3)
+
+
+def test_network_coordinates_map_back_with_the_resize_convention():
+    """A point projected by the camera of the network input (``StereoCamera.scaled``, the
+    convention of cv2.resize) maps back to its projection by the full-size camera."""
+    from sc_ros.geometry.camera import kitti_like_camera
+    from sc_ros.pipeline import _unscale
+
+    cam = kitti_like_camera()
+    s = 640 / cam.width
+    small = cam.scaled(s, s)
+    pts = np.array([[-5.0, 1.6, 12.0], [3.0, 0.2, 30.0], [0.0, 1.0, 60.0]])
+    back = _unscale(small.project_left(pts), s)
+    np.testing.assert_allclose(back, cam.project_left(pts), atol=1e-9)
+    assert np.abs(small.project_left(pts) / s - cam.project_left(pts)).min() > 0.4  # the old mapping
