@@ -4,10 +4,12 @@
   pedestrians, cyclists at 5..60 m, measurements with 0.5 px noise, the 7 constraints),
   median over 40 frames of the frame time / 20. Baseline: the same objects solved one call
   per object, same run (what batching buys).
-- ``geometry.align_ms_per_object``: ``align_boxes`` (SAD, default search: +-4 m, 1 px coarse
-  step, 11 fine steps, <= 300 pixels per object) on a 20-car frame, median over 15 runs of the
-  frame time / 20, including the grey conversion of the rows in use. The work does not depend
-  on the picture, so the frame is smooth random texture. Baseline: one call per object.
+- ``geometry.align_ms_per_object``: ``align_boxes`` (SAD, default search: +-4 px of disparity,
+  12 coarse and 7 fine hypotheses, the default pixel budget: 250 pixels per object at 20) on
+  a 20-car frame, median over 15 runs of the frame time / 20, including the grey conversion
+  of the rows in use. The work does not depend on the picture, so the frame is smooth random
+  texture. The cars are piled at random, so occluder masking would empty half of them: it is
+  off here, every car is aligned (the worst case). Baseline: one call per object.
 - ``geometry.postprocess_ms_20_objects``: solver + screening + alignment for the 20-car frame.
 """
 
@@ -89,15 +91,16 @@ def main() -> None:
     right = _texture(rng, cam.height, cam.width)
     loc0 = loc.copy()
     loc0[:, 2] += rng.uniform(-2, 2, n)
-    align_s = median_time(lambda: align_boxes(cam, left, right, dims, loc0, ry, screen=False), repeats=15)
+    kw = dict(screen=False, mask_occluders=False)
+    align_s = median_time(lambda: align_boxes(cam, left, right, dims, loc0, ry, **kw), repeats=15)
     align_one_s = median_time(lambda: [align_boxes(cam, left, right, dims[i:i + 1], loc0[i:i + 1], ry[i:i + 1],
-                                                   screen=False) for i in range(n)], repeats=5)
-    res = align_boxes(cam, left, right, dims, loc0, ry, screen=False)
+                                                   **kw) for i in range(n)], repeats=5)
+    res = align_boxes(cam, left, right, dims, loc0, ry, **kw)
 
     def post():
         s = solve_boxes(cam, bl, br, up, dims, alpha)
         align_boxes(cam, left, right, dims, s.location, s.rotation_y, box_left=bl, box_right=br, u_p=up,
-                    screen=True)
+                    screen=True, mask_occluders=False)
 
     post_s = median_time(post, repeats=15)
     records = [

@@ -147,6 +147,16 @@ def test_search_range_is_in_disparity_pixels(scenes):
     assert np.all(moved > 0.9) and np.all(moved < 1.0 + 2.0 / 3.0 + 1e-6), moved
 
 
+def test_pixel_budget_keeps_the_strongest_gradients(scenes):
+    """Three objects under a 450-pixel frame budget keep at most 150 pixels each (their
+    strongest horizontal gradients) and still find the depth; the default budget keeps more."""
+    left, right, dims, loc, ry, loc0 = scenes[2]
+    full = align_boxes(CAM, left, right, dims, loc0, ry)
+    small = align_boxes(CAM, left, right, dims, loc0, ry, pixel_budget=450)
+    assert small.refined.all() and np.all(small.n_pixels <= 150) and np.all(full.n_pixels > 150)
+    assert np.all(np.abs(small.location[:, 2] - loc[:, 2]) < 0.3)
+
+
 def test_alignment_then_resolve_with_measurements(scenes):
     errs, th = [], []
     for left, right, dims, loc, ry, loc0 in scenes[:2]:

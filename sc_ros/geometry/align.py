@@ -10,9 +10,10 @@ For every object the occlusion screening marks visible:
    measured ones (the network's boundary-vertex predictions, the paper's "four" strategy).
    Pixels inside the left box of another object nearer the camera are dropped
    (``mask_occluders``): they may show the occluder, which pulls the match towards its depth.
-   Measured on the synthetic val set (``models/README.md``), the grid density matters: more
-   pixels average out the sensor noise of the near-uniform paint, so the cap is 2000, not
-   a few hundred.
+   The grid is dense (at most ``max_pixels`` = 2000 per object: on the synthetic val set a
+   300-pixel grid loses 6 AP_3D, ``models/README.md``); a frame whose objects together exceed
+   ``pixel_budget`` keeps each object's pixels of strongest horizontal gradient, so the
+   frame's time stays bounded (20 objects: 250 each; 2 objects keep all 2000).
 2. **Per-pixel depth offsets**: each pixel's ray is intersected with the two vertical faces
    of the current 3D box that meet at the vertex nearest the camera (the visible faces); the
    entry point is the farther of the two plane hits (slab rule for a convex box). A pixel
@@ -78,7 +79,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 search_px: float = 4.0, search_range: float | None = None, coarse_step_px: float = 0.75,
                 max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
-                mask_occluders: bool = True) -> AlignResult:
+                mask_occluders: bool = True, pixel_budget: int = 5000) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -89,7 +90,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
-    nearer object (by > 0.5 m). Occluded objects are returned unchanged.
+    nearer object (by > 0.5 m). ``pixel_budget``: pixels of all objects together (step 1).
+    Occluded objects are returned unchanged.
     """
     if cost not in ("sad", "ncc"):
         raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
@@ -123,6 +125,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
         cols = np.asarray(columns, dtype=np.float64).reshape(n, 2)[idx]
 
     # 1. pixel grids, padded to M.
+    W = camera.width
     us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols)
     if mask_occluders:
         valid &= ~_covered(us, vs, L[:, 2], bl, loc0[:, 2])
@@ -130,8 +133,15 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
     gr = _grey_rows(right, rows_lo, rows_hi)
-    W = camera.width
-    lv = gl[np.where(valid, vs - rows_lo, 0).astype(np.int64), us.astype(np.int64)]  # (K, M)
+    vi, ui = np.where(valid, vs - rows_lo, 0).astype(np.int64), us.astype(np.int64)
+    lv = gl[vi, ui]                                                               # (K, M)
+    keep = max(int(pixel_budget) // len(idx), min_pixels)
+    if valid.shape[1] > keep:
+        # Over the frame's budget: each object keeps its pixels of strongest horizontal
+        # gradient (the ones that fix disparity; flat paint matches at any shift).
+        gx = np.abs(gl[vi, np.minimum(ui + 1, W - 1)] - gl[vi, np.maximum(ui - 1, 0)])
+        top = np.argsort(-np.where(valid, gx, -1.0), axis=1, kind="stable")[:, :keep]
+        us, vs, valid, lv = (np.take_along_axis(a, top, axis=1) for a in (us, vs, valid, lv))
     A, B = camera._ray_affine(us, vs)                                             # (K, M, 3)
     h0 = A @ camera.P_right[:, :3].T + camera.P_right[:, 3]
     h1 = B @ camera.P_right[:, :3].T
