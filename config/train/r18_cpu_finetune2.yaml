@@ -1,4 +1,4 @@
-# Stage 4: fine-tune the stage-3 model on 2500 more new frames (data seed 3), 2 cores, bf16.
+# Stage 4 (tried, not shipped, models/README.md): fine-tune the stage-3 model on 2500 more new frames (seed 3).
 # The weights start from train.init (the stage-3 release, see models/README.md); optimizer,
 # schedule and step count start afresh:
 #   sc-ros train --config config/train/r18_cpu_finetune2.yaml
