@@ -3,10 +3,17 @@ the node and the bag tools.
 
 Stages (timed in ``last_timing``, milliseconds):
 
-1. preprocess: any image size -> the network input size. Images larger than the input are
-   scaled down by ``s = min(W_in / W, H_in / H)``; then both are padded at the right and
-   bottom with black to the input size (the paper pads KITTI's 1242x375 to 1280x384). No
-   crop, so nothing is lost; results are mapped back by dividing pixel coordinates by ``s``.
+1. preprocess: any image size -> the network input size. Images larger than the network's
+   *content size* are scaled down to fit it, ``s = min(W_c / W, H_c / H)``; then both are
+   padded at the right and bottom with black to the input size (the paper pads KITTI's
+   1242x375 to 1280x384). No crop, so nothing is lost; results are mapped back with the
+   resize's pixel-centre convention, columns and rows each with their own scale. The content
+   size is the image size the network was trained on inside its padded input: for a model
+   trained on synthetic renders, the render size of its training config (621x188 in a
+   640x192 input for the shipped model), else the input size. Fitting the input instead
+   (s = 0.512, 636x192 for KITTI's size) shows the network a scale and an image bottom it
+   never saw in training: near cars, whose box reaches the image bottom, lost 5 px of box
+   bottom (models/README.md).
 2. network: one forward over the stereo pair (fastest precision the CPU offers).
 3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
    mapped back to camera pixels.
@@ -71,24 +78,43 @@ def default_model_path() -> Path:
 
 @dataclasses.dataclass
 class Preprocessed:
-    """Network-input images (H_in x W_in x 3 uint8) and the scale s that maps camera pixels to them."""
+    """Network-input images (H_in x W_in x 3 uint8) and the scales (sx, sy) that map camera
+    pixels to them."""
 
     left: np.ndarray
     right: np.ndarray
-    scale: float
+    scale: tuple[float, float]
 
 
-def fit_to_input(img: np.ndarray, width: int, height: int) -> tuple[np.ndarray, float]:
-    """Scale down (never up) to fit ``width`` x ``height``, then pad right/bottom with black."""
+def fit_to_input(img: np.ndarray, width: int, height: int,
+                 content: tuple[int, int] | None = None) -> tuple[np.ndarray, tuple[float, float]]:
+    """Scale down (never up) to fit ``content`` (width, height; default the input size), then
+    pad right/bottom with black to ``width`` x ``height``. Returns the padded image and the
+    scales (sx, sy) actually applied (``round`` makes them differ slightly: 1242x375 -> 621x188
+    is sx 0.5, sy 0.50133)."""
+    cw, ch = content if content is not None else (width, height)
+    cw, ch = min(int(cw), width), min(int(ch), height)
     h, w = img.shape[:2]
-    s = min(1.0, width / w, height / h)
+    s = min(1.0, cw / w, ch / h)
+    sx = sy = 1.0
     if s < 1.0:
-        nw, nh = min(width, max(1, round(w * s))), min(height, max(1, round(h * s)))
+        nw, nh = min(cw, max(1, round(w * s))), min(ch, max(1, round(h * s)))
         img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
-        s = nw / w  # the horizontal scale actually applied (rows scale by nh / h, equal to rounding)
+        sx, sy = nw / w, nh / h
     out = np.zeros((height, width, 3), np.uint8)
     out[: img.shape[0], : img.shape[1]] = img
-    return out, s
+    return out, (sx, sy)
+
+
+def training_content_size(meta: dict) -> tuple[int, int] | None:
+    """The image size (width, height) inside the padded network input that the checkpoint was
+    trained on: the synthetic render size of its training config; None (the input size) for
+    KITTI-trained models or checkpoints without a training config."""
+    data = (meta.get("train_config") or {}).get("data") or {}
+    if data.get("source") != "synth":
+        return None
+    w, h = int(data.get("render_width") or 0), int(data.get("render_height") or 0)
+    return (w, h) if w > 0 and h > 0 else None
 
 
 class StereoDetector:
@@ -122,6 +148,8 @@ class StereoDetector:
         if input_size is not None:
             cfg = dataclasses.replace(cfg, input_width=int(input_size[0]), input_height=int(input_size[1]))
         self.cfg = cfg
+        # An explicit input_size means "fit that input" (no training-time content size).
+        self.content_size = training_content_size(meta) if input_size is None else None
         self.predictor = Predictor(model, cfg, precision=precision, device=device)
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
@@ -159,9 +187,7 @@ class StereoDetector:
         pre = []
         for left, right, cam in zip(lefts, rights, cameras):
             _check_pair(left, right, cam)
-            lp, s = fit_to_input(left, self.cfg.input_width, self.cfg.input_height)
-            rp, _ = fit_to_input(right, self.cfg.input_width, self.cfg.input_height)
-            pre.append(Preprocessed(lp, rp, s))
+            pre.append(self.preprocess(left, right))
         t1 = time.perf_counter()
         out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
         t2 = time.perf_counter()
@@ -183,13 +209,20 @@ class StereoDetector:
         }
         return results
 
+    def preprocess(self, left: np.ndarray, right: np.ndarray) -> Preprocessed:
+        """Both images scaled to the content size and padded to the network input (stage 1)."""
+        size = (self.cfg.input_width, self.cfg.input_height)
+        lp, s = fit_to_input(left, *size, self.content_size)
+        rp, _ = fit_to_input(right, *size, self.content_size)
+        return Preprocessed(lp, rp, s)
+
     # ---- internals ---------------------------------------------------------------------------
     def _tensor(self, images):
         from sc_ros.model.network import images_to_tensor
 
         return images_to_tensor(images)
 
-    def _geometry(self, d, s: float, left, right, cam: StereoCamera, timing: dict) -> list[Object3D]:
+    def _geometry(self, d, s: tuple[float, float], left, right, cam: StereoCamera, timing: dict) -> list[Object3D]:
         n = len(d.scores)
         if n == 0:
             return []
@@ -267,9 +300,14 @@ class StereoDetector:
         return out
 
 
-def _unscale(coords: np.ndarray, s: float) -> np.ndarray:
-    """Pixel coordinates in the network input (scale ``s``) -> camera pixels."""
-    return (np.asarray(coords, dtype=np.float64) + 0.5) / s - 0.5
+def _unscale(coords: np.ndarray, s: tuple[float, float] | float) -> np.ndarray:
+    """Pixel coordinates (..., 2k) alternating u, v in the network input (scales ``s`` = (sx, sy),
+    or one scale for both) -> camera pixels."""
+    c = np.asarray(coords, dtype=np.float64)
+    if c.shape[-1] == 0:
+        return c
+    scale = np.tile(np.broadcast_to(np.asarray(s, dtype=np.float64), (2,)), c.shape[-1] // 2)
+    return (c + 0.5) / scale - 0.5
 
 
 def _check_pair(left: np.ndarray, right: np.ndarray, cam: StereoCamera) -> None:

@@ -70,6 +70,7 @@ DEFAULTS: dict = {
         "frames": 2000,         # synth: frames per epoch
         "render_width": 0,      # synth render size; 0 = the model input size minus padding
         "render_height": 0,
+        "render_from": None,    # synth: [W, H] render at this camera size, then area-reduce to the render size
         "synth": {},            # extra keyword arguments for the synthetic source
         "kitti_root": None,     # kitti: folder with training/ and ImageSets/
         "split": "train",
@@ -186,6 +187,15 @@ def build_source(data: dict, cfg: ModelConfig, split: str = "train"):
             synth_cfg = SynthConfig(width=w, height=h, **opts)
         except TypeError as e:
             raise ConfigError(f"data.synth: {e}") from e
+        if data.get("render_from"):
+            from sc_ros.data.augment import ResizedSource
+
+            try:
+                fw, fh = (int(v) for v in data["render_from"])
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"data.render_from: expected [width, height], got {data['render_from']!r}") from e
+            synth_cfg = SynthConfig(**{**synth_cfg.__dict__, "width": fw, "height": fh})
+            return ResizedSource(SynthStereoSource(seed=seed, n_frames=n, width=fw, height=fh, config=synth_cfg), w, h)
         return SynthStereoSource(seed=seed, n_frames=n, width=w, height=h, config=synth_cfg)
     if data["source"] == "kitti":
         from sc_ros.data.kitti import KittiObjectDataset

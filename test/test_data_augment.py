@@ -189,3 +189,44 @@ def test_pad_to_input_and_training_chain(frame):
         again = augment.augment_train(frame.sample, np.random.default_rng(seed), size=(640, 192))
         assert out.left.shape == (192, 640, 3) and out.camera.size == (640, 192)
         np.testing.assert_array_equal(out.left, again.left)
+
+
+def test_resized_source_reduces_frames_like_the_pipeline():
+    """A frame rendered at the full camera size and area-reduced: the images are cv2.resize's,
+    the camera is ``scaled`` by the exact factors, the 2D boxes follow the pixel-centre map."""
+    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.pipeline import fit_to_input
+
+    full = SynthStereoSource(seed=777, n_frames=2)
+    small = augment.ResizedSource(full, 621, 188)
+    assert len(small) == 2
+    a, b = full[0], small[0]
+    assert (b.width, b.height) == (621, 188) and b.left.shape == (188, 621, 3)
+    sx, sy = 621 / 1242, 188 / 375
+    np.testing.assert_array_equal(b.left, cv2.resize(a.left, (621, 188), interpolation=cv2.INTER_AREA))
+    np.testing.assert_array_equal(b.right, cv2.resize(a.right, (621, 188), interpolation=cv2.INTER_AREA))
+    # the same reduction as the detector's preprocessing with a 621x188 content size
+    padded, s = fit_to_input(a.left, 640, 192, (621, 188))
+    np.testing.assert_array_equal(padded[:188, :621], b.left)
+    assert s == (sx, sy) and not padded[188:].any() and not padded[:, 621:].any()
+    np.testing.assert_allclose(b.camera.P_left, a.camera.scaled(sx, sy).P_left, atol=1e-9)
+    assert [lab.type for lab in b.labels] == [lab.type for lab in a.labels] and b.labels
+    for la, lb in zip(a.labels, b.labels):
+        want = (np.array(la.bbox) + 0.5) * np.array([sx, sy, sx, sy]) - 0.5
+        np.testing.assert_allclose(lb.bbox, np.clip(want, 0, [620, 187, 620, 187]), atol=1e-6)
+        np.testing.assert_allclose(lb.location, la.location)
+    with pytest.raises(ValueError, match="not larger"):
+        augment.ResizedSource(full, 1242, 375)[0]
+
+
+def test_training_config_render_from():
+    from sc_ros.model.config import ModelConfig
+    from sc_ros.train import ConfigError, build_source
+
+    cfg = ModelConfig(input_width=640, input_height=192)
+    data = {"source": "synth", "seed": 9, "frames": 2, "val_frames": 1, "render_width": 621, "render_height": 188,
+            "render_from": [1242, 375], "synth": {}}
+    s = build_source(data, cfg)[1]
+    assert (s.width, s.height) == (621, 188)
+    with pytest.raises(ConfigError, match="data.render_from"):
+        build_source({**data, "render_from": [1242]}, cfg)

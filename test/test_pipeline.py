@@ -81,9 +81,10 @@ def test_resized_and_padded_inputs_agree_with_the_native_run(detector, frames):
     native = [o for o in detector.detect(s.left, s.right, s.camera) if o.score >= 0.4]
     assert native
     # Padded: the same image in a larger canvas (black right/bottom border), same camera matrices.
+    # (The canvas is reduced to the 621x188 content size: 2.5% smaller than the native image.)
     H, W = s.left.shape[:2]
-    pad = lambda img: np.pad(img, ((0, 40), (0, 100), (0, 0)))  # noqa: E731
-    cam_pad = type(s.camera)(s.camera.P_left, s.camera.P_right, W + 100, H + 40)
+    pad = lambda img: np.pad(img, ((0, 10), (0, 30), (0, 0)))  # noqa: E731
+    cam_pad = type(s.camera)(s.camera.P_left, s.camera.P_right, W + 30, H + 10)
     padded = detector.detect(pad(s.left), pad(s.right), cam_pad)
     # Resized: half size, camera scaled to match.
     half = lambda img: cv2.resize(img, (W // 2, H // 2), interpolation=cv2.INTER_AREA)  # noqa: E731
@@ -98,7 +99,9 @@ def test_resized_and_padded_inputs_agree_with_the_native_run(detector, frames):
             j = int(np.argmax(ov2[i]))
             if ov2[i, j] >= 0.7:
                 matched += 1
-                assert ovb[i, j] >= 0.3, (o.location, other[j].location)
+                # Beyond 40 m a car's disparity is under 5 px at half size (0.1 px is 2 % of
+                # depth, 1 m at 50 m): there the depths must agree, the BEV boxes need not.
+                assert o.location[2] >= 40.0 or ovb[i, j] >= 0.3, (o.location, other[j].location)
                 assert abs(other[j].location[2] - o.location[2]) <= 0.1 * o.location[2] + 0.5
         assert matched >= 0.8 * len(native), (matched, len(native))
 
@@ -162,9 +165,28 @@ def test_network_coordinates_map_back_with_the_resize_convention():
     from sc_ros.pipeline import _unscale
 
     cam = kitti_like_camera()
-    s = 640 / cam.width
-    small = cam.scaled(s, s)
+    s = (621 / cam.width, 188 / cam.height)   # columns and rows scale apart (rounding)
+    small = cam.scaled(*s)
     pts = np.array([[-5.0, 1.6, 12.0], [3.0, 0.2, 30.0], [0.0, 1.0, 60.0]])
     back = _unscale(small.project_left(pts), s)
     np.testing.assert_allclose(back, cam.project_left(pts), atol=1e-9)
-    assert np.abs(small.project_left(pts) / s - cam.project_left(pts)).min() > 0.4  # the old mapping
+    assert np.abs(small.project_left(pts)[:, 0] / s[0] - cam.project_left(pts)[:, 0]).min() > 0.4  # the old mapping
+    one_scale = _unscale(small.project_left(pts), (s[0], s[0]))    # rows with the column scale
+    assert np.abs(one_scale[:, 1] - cam.project_left(pts)[:, 1]).max() > 0.5
+
+
+def test_preprocessing_reproduces_the_training_image_size(detector):
+    """The shipped model was trained on 621x188 renders padded to 640x192: a 1242x375 camera
+    image is reduced to exactly that (not to 636x192, which fits the input), and a model loaded
+    with an explicit input size fits that input instead."""
+    from sc_ros.pipeline import training_content_size
+
+    assert training_content_size(detector.meta) == (621, 188)
+    assert training_content_size({"train_config": {"data": {"source": "kitti"}}}) is None
+    img = np.full((375, 1242, 3), 200, np.uint8)
+    p = detector.preprocess(img, img)
+    assert p.left.shape == (192, 640, 3) and p.scale == (0.5, 188 / 375)
+    assert p.left[:188, :621].min() == 200 and not p.left[188:].any() and not p.left[:, 621:].any()
+    fit = StereoDetector(default_model_path(), precision="fp32", input_size=(640, 192))
+    q = fit.preprocess(img, img)
+    assert q.scale == (636 / 1242, 192 / 375) and q.left[:, :636].min() == 200

@@ -172,6 +172,29 @@ def scale(sample: StereoSample, factor: float, offset: tuple[int, int] = (0, 0),
     return StereoSample(sample.image_id, left, right, cam, _affine_labels(sample, cam, sx, sy, dx, dy))
 
 
+class ResizedSource:
+    """``source[i]`` scaled down to fit ``width`` x ``height`` (INTER_AREA, labels and camera
+    following, :func:`scale`): training frames rendered at a camera's full size and reduced the
+    way :class:`sc_ros.pipeline.StereoDetector` reduces that camera's images at run time. A
+    frame rendered directly at the small size has hard, aliased edges that the area-reduced
+    camera image never shows; a network trained on those puts box edges about 1 px (full
+    size) inside the object on reduced images (models/README.md)."""
+
+    def __init__(self, source, width: int, height: int) -> None:
+        self.source, self.width, self.height = source, int(width), int(height)
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getitem__(self, index: int) -> StereoSample:
+        s = self.source[index]
+        factor = min(self.width / s.width, self.height / s.height)
+        if factor >= 1.0:
+            raise ValueError(f"sample {s.image_id}: {s.width}x{s.height} is not larger than {self.width}x{self.height}")
+        return scale(s, factor, out_size=(min(self.width, round(s.width * factor)),
+                                          min(self.height, round(s.height * factor))))
+
+
 def random_scale(sample: StereoSample, rng: np.random.Generator, prob: float = 0.5,
                  scale_range: tuple[float, float] = (0.8, 1.2)) -> StereoSample:
     """With probability ``prob``: ``scale`` by ``s ~ U(scale_range)`` at a random offset that keeps
