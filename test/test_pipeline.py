@@ -7,7 +7,7 @@ from sc_ros.data.synth import SynthStereoSource
 from sc_ros.geometry.iou import iou_2d, iou_bev
 from sc_ros.pipeline import StereoDetector, default_model_path
 
-SEED = 31337  # the shipped model was trained on seed 0 and validated on seed 1
+SEED = 31337  # the shipped model was trained on seeds 0 and 2-5, validated on seeds 1 and 6
 FRAMES = 6
 # Thresholds the shipped model clears with margin (measured: see models/README.md).
 MIN_RECALL, MIN_PRECISION = 0.5, 0.6
