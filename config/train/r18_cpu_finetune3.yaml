@@ -1,4 +1,4 @@
-# Stage 5: fine-tune the stage-4 weights on 2500 more new frames (seed 4), 3750 steps.
+# Stage 5 (stopped at step 2000, its weights started stage 6; models/README.md): fine-tune the stage-4 weights on 2500 more new frames (seed 4).
 # The weights start from train.init (stage 4, runs/r18_finetune2/model.pt, see models/README.md); optimizer,
 # schedule and step count start afresh:
 #   sc-ros train --config config/train/r18_cpu_finetune3.yaml
