@@ -300,14 +300,11 @@ class StereoDetector:
         return out
 
 
-def _unscale(coords: np.ndarray, s: tuple[float, float] | float) -> np.ndarray:
-    """Pixel coordinates (..., 2k) alternating u, v in the network input (scales ``s`` = (sx, sy),
-    or one scale for both) -> camera pixels."""
+def _unscale(coords: np.ndarray, s: tuple[float, float]) -> np.ndarray:
+    """Pixel coordinates (..., 2k) alternating u, v in the network input (scales ``s`` = (sx, sy))
+    -> camera pixels."""
     c = np.asarray(coords, dtype=np.float64)
-    if c.shape[-1] == 0:
-        return c
-    scale = np.tile(np.broadcast_to(np.asarray(s, dtype=np.float64), (2,)), c.shape[-1] // 2)
-    return (c + 0.5) / scale - 0.5
+    return (c + 0.5) / np.tile(np.asarray(s, dtype=np.float64), c.shape[-1] // 2) - 0.5
 
 
 def _check_pair(left: np.ndarray, right: np.ndarray, cam: StereoCamera) -> None:

@@ -194,7 +194,6 @@ def build_source(data: dict, cfg: ModelConfig, split: str = "train"):
                 fw, fh = (int(v) for v in data["render_from"])
             except (TypeError, ValueError) as e:
                 raise ConfigError(f"data.render_from: expected [width, height], got {data['render_from']!r}") from e
-            synth_cfg = SynthConfig(**{**synth_cfg.__dict__, "width": fw, "height": fh})
             return ResizedSource(SynthStereoSource(seed=seed, n_frames=n, width=fw, height=fh, config=synth_cfg), w, h)
         return SynthStereoSource(seed=seed, n_frames=n, width=w, height=h, config=synth_cfg)
     if data["source"] == "kitti":
