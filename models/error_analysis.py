@@ -6,7 +6,10 @@ For each detection matched to a ground-truth car (left 2D IoU >= 0.5), one group
 parameters at a time is replaced by the ground truth's and Car Moderate AP_3D / AP_BEV
 (IoU 0.7, R40) recomputed: the gain says how much that group costs. Then the relative depth
 error z_pred / z_gt - 1 of the matched cars (2D IoU >= 0.7, occlusion <= 1, truncation < 0.3)
-by distance. Results files are read as written (2 decimals, like the devkit).
+by distance, and how well each box dimension is estimated: the median |error| of h, w, l, the
+spread of the estimates against the ground truth's, and their correlation (a dimension the
+network does not resolve is predicted near the class prior: small spread, correlation ~0).
+Results files are read as written (2 decimals, like the devkit).
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from sc_ros.data.kitti_label import KittiLabel, read_label_file
 from sc_ros.eval.kitti import evaluate
 from sc_ros.geometry.iou import iou_2d
 
-GROUPS = (("x",), ("z",), ("ry",), ("dims",), ("x", "z"), ("x", "y", "z"), ("x", "y", "z", "ry"))
+GROUPS = (("x",), ("z",), ("ry",), ("h",), ("w",), ("l",), ("dims",), ("x", "z"), ("x", "y", "z"),
+          ("x", "y", "z", "ry"))
+DIMS = ("h", "w", "l")  # KITTI label order of ``dims``
 
 
 def _match(gt: list[KittiLabel], dt: list[KittiLabel], min_iou: float) -> list[int]:
@@ -44,12 +49,41 @@ def _substitute(gt, dt, fields) -> list[list[KittiLabel]]:
                 for f in fields:
                     if f == "dims":
                         lab.dims = g[j].dims.copy()
+                    elif f in DIMS:
+                        lab.dims = lab.dims.copy()
+                        lab.dims[DIMS.index(f)] = g[j].dims[DIMS.index(f)]
                     elif f == "ry":
                         lab.rotation_y = g[j].rotation_y
                     else:
                         lab.location["xyz".index(f)] = g[j].location["xyz".index(f)]
             frame.append(lab)
         out.append(frame)
+    return out
+
+
+def _matched(gt, dt):
+    """(detection, ground truth) label pairs of the matched, clearly visible cars (2D IoU >= 0.7)."""
+    pairs = []
+    for g, d in zip(gt, dt):
+        for lab, j in zip(d, _match(g, d, 0.7)):
+            if j >= 0 and g[j].occluded <= 1 and g[j].truncated < 0.3:
+                pairs.append((lab, g[j]))
+    return pairs
+
+
+def dimension_stats(gt: list[list[KittiLabel]], dt: list[list[KittiLabel]]) -> dict[str, dict[str, float]]:
+    """Per dimension (h, w, l; metres) over the matched cars: ``median_abs_error``, ``gt_std``,
+    ``pred_std`` and ``correlation`` (Pearson, NaN when either side is constant); ``n`` pairs."""
+    pairs = _matched(gt, dt)
+    pred = np.array([p.dims for p, _ in pairs], dtype=np.float64).reshape(-1, 3)
+    true = np.array([t.dims for _, t in pairs], dtype=np.float64).reshape(-1, 3)
+    out = {}
+    for k, name in enumerate(DIMS):
+        p, t = pred[:, k], true[:, k]
+        corr = float(np.corrcoef(p, t)[0, 1]) if len(p) > 1 and p.std() > 0 and t.std() > 0 else float("nan")
+        out[name] = {"n": len(p), "median_abs_error": float(np.median(np.abs(p - t))) if len(p) else float("nan"),
+                     "gt_std": float(t.std()) if len(t) else float("nan"),
+                     "pred_std": float(p.std()) if len(p) else float("nan"), "correlation": corr}
     return out
 
 
@@ -69,13 +103,9 @@ def main(gt_dir: str, pred_dir: str) -> None:
     for fields in GROUPS:
         a3, ab = _ap(gt, _substitute(gt, dt, fields))
         print(f"| {', '.join(fields)} | {a3:.2f} | {ab:.2f} |")
-    rel, z = [], []
-    for g, d in zip(gt, dt):
-        for lab, j in zip(d, _match(g, d, 0.7)):
-            if j >= 0 and g[j].occluded <= 1 and g[j].truncated < 0.3:
-                rel.append(lab.location[2] / g[j].location[2] - 1.0)
-                z.append(g[j].location[2])
-    rel, z = np.array(rel), np.array(z)
+    pairs = _matched(gt, dt)
+    rel = np.array([p.location[2] / t.location[2] - 1.0 for p, t in pairs])
+    z = np.array([t.location[2] for _, t in pairs])
     print()
     print("| GT depth | cars | median z/z_gt - 1 | median abs |")
     print("|---|---|---|---|")
@@ -83,6 +113,12 @@ def main(gt_dir: str, pred_dir: str) -> None:
         m = (z >= lo) & (z < hi)
         if m.any():
             print(f"| {lo}-{hi} m | {m.sum()} | {np.median(rel[m]):+.3f} | {np.median(np.abs(rel[m])):.3f} |")
+    print()
+    print("| dimension | cars | median abs error (m) | GT std (m) | estimate std (m) | correlation |")
+    print("|---|---|---|---|---|---|")
+    for name, st in dimension_stats(gt, dt).items():
+        print(f"| {name} | {st['n']} | {st['median_abs_error']:.3f} | {st['gt_std']:.3f} | {st['pred_std']:.3f} "
+              f"| {st['correlation']:.2f} |")
 
 
 if __name__ == "__main__":

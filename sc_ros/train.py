@@ -95,6 +95,7 @@ DEFAULTS: dict = {
         "grad_clip": 10.0,       # max global grad norm; 0 disables
         "loss_weighting": "uncertainty",  # uncertainty | fixed
         "fixed_weights": {},
+        "dim_loss": "l1",        # l1 (the paper) | l2: the dimension head's regression loss
         "precision": "auto",     # auto | fp32 | bf16
         "device": "auto",        # auto | cpu | cuda
         "threads": 0,            # torch intra-op threads (0: torch's default)
@@ -317,7 +318,11 @@ class Trainer:
         if self.channels_last:
             model.to(memory_format=torch.channels_last)
         self.model = model
-        self.criterion = StereoLoss(tuple(self.cfg.head_spec()), tr["loss_weighting"], tr.get("fixed_weights"))
+        try:
+            self.criterion = StereoLoss(tuple(self.cfg.head_spec()), tr["loss_weighting"], tr.get("fixed_weights"),
+                                        dim_loss=str(tr["dim_loss"]))
+        except ValueError as e:
+            raise ConfigError(f"train: {e}") from e
         self.criterion.to(self.device)
         if self.distributed:
             from torch.nn.parallel import DistributedDataParallel as DDP

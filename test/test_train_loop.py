@@ -227,3 +227,31 @@ def test_augmentation_is_keyed_by_seed_epoch_index():
     flips = train.Augmenter({**cfg["augment"], "flip_swap": 1.0, "scale_prob": 0.0}, mc)
     s = flips(src[1], np.random.default_rng(0))
     np.testing.assert_array_equal(s.left[:94, :310], src[1].right[:, ::-1])
+
+
+def test_dimension_loss_option(tmp_path):
+    """train.dim_loss picks the dimension head's regression loss: l1 (the paper) or l2, the mean
+    absolute / squared residual over the objects' cells; anything else is a config error."""
+    from sc_ros.model.decode import gather
+    from sc_ros.model.losses import loss_terms
+
+    src = BoxSource(2, 128, 64)
+    cfg = config(tmp_path, dim_loss="l2", loss_weighting="fixed")
+    cfg["model"].update(input_width=128, input_height=64)
+    tr = train.Trainer(cfg, source=src, augment=train.PadOnly(ModelConfig(**cfg["model"])), quiet=True)
+    assert tr.criterion.dim_loss == "l2"
+    b = tr.to_device(next(iter(tr.loader())))
+    with torch.no_grad():
+        raw = tr.model(b["left"], b["right"])
+        e = (gather(raw["dim"].float(), b["ind"]) - b["dim"])[b["mask"] > 0]
+        assert e.numel() >= 3 and float(e.abs().mean()) > 0
+        l2 = float(loss_terms(raw, b, "l2")["dim"])
+        l1 = float(loss_terms(raw, b, "l1")["dim"])
+        assert l2 == pytest.approx(float((e * e).mean()), rel=1e-4)
+        assert l1 == pytest.approx(float(e.abs().mean()), rel=1e-4)
+        _, terms = tr.criterion(raw, b)
+        assert float(terms["dim"]) == pytest.approx(l2, rel=1e-6)
+    bad = config(tmp_path / "bad", dim_loss="huber")
+    bad["model"].update(input_width=128, input_height=64)
+    with pytest.raises(train.ConfigError, match="dimension loss"):
+        train.Trainer(bad, source=src, augment=train.PadOnly(ModelConfig(**bad["model"])), quiet=True)

@@ -3,7 +3,10 @@
 - heatmaps (centre, vertex, right centre): CenterNet's penalty-reduced focal loss with
   alpha = 2, beta = 4, normalised by the number of peaks; computed from logits through
   log-sigmoid, which is exact where CenterNet's clamped sigmoid saturates;
-- regressions: L1 over the objects' cells, normalised by the number of valid entries;
+- regressions: L1 over the objects' cells, normalised by the number of valid entries
+  (the dimensions optionally squared error, ``dim_loss="l2"``: an L1-trained head that
+  cannot resolve a dimension settles at the median, the class prior, and its sign-only
+  gradient gives the shared features little to learn from);
   ``wr`` (and ``depth``) compare the TRANSFORMED output 1/sigmoid(x) - 1 with the target;
 - orientation: multibin = cross-entropy per bin on the two logits + L1 on (sin, cos) of
   the residual for the bins that contain the angle;
@@ -52,6 +55,18 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> t
     return (torch.abs(pred - target) * m).sum() / (m.sum() + 1e-4)
 
 
+def masked_l2(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean (pred - target)^2 over entries where ``mask`` (broadcast to pred) is 1."""
+    m = mask.float()
+    if m.dim() < pred.dim():
+        m = m.unsqueeze(-1)
+    m = m.expand_as(pred)
+    return (torch.square(pred - target) * m).sum() / (m.sum() + 1e-4)
+
+
+DIM_LOSSES = {"l1": masked_l1, "l2": masked_l2}
+
+
 def rot_loss(pred: torch.Tensor, rotbin: torch.Tensor, rotres: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Multibin loss; pred (B, K, 8), rotbin (B, K, 2) {0, 1}, rotres (B, K, 2) radians, mask (B, K)."""
     m = mask.float()
@@ -69,8 +84,10 @@ def rot_loss(pred: torch.Tensor, rotbin: torch.Tensor, rotres: torch.Tensor, mas
     return loss
 
 
-def loss_terms(raw: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Unweighted loss per head. ``raw``: network outputs; ``t``: batched targets (torch)."""
+def loss_terms(raw: dict[str, torch.Tensor], t: dict[str, torch.Tensor],
+               dim_loss: str = "l1") -> dict[str, torch.Tensor]:
+    """Unweighted loss per head. ``raw``: network outputs; ``t``: batched targets (torch);
+    ``dim_loss``: "l1" (the paper) or "l2" for the dimension head."""
     g = {n: gather(raw[n].float(), t["ind"]) for n in raw if n not in ("hm", "vhm", "hm_r", "vreg", "reg_r")}
     mask = t["mask"]
     terms = {
@@ -80,7 +97,7 @@ def loss_terms(raw: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict
         "lr": masked_l1(g["lr"], t["lr"], mask * t["mask_r"]),
         "wr": masked_l1(inverse_sigmoid_transform(g["wr"]), t["wr"], mask * t["mask_r"]),
         "rot": rot_loss(g["rot"], t["rotbin"], t["rotres"], mask),
-        "dim": masked_l1(g["dim"], t["dim"], mask),
+        "dim": DIM_LOSSES[dim_loss](g["dim"], t["dim"], mask),
     }
     if "vhm" in raw:
         terms["vhm"] = focal_loss(raw["vhm"], t["vhm"])
@@ -97,15 +114,19 @@ def loss_terms(raw: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict
 class StereoLoss(nn.Module):
     """Weighted total of :func:`loss_terms`; holds the learned log-variances when uncertain.
 
-    ``weighting``: "uncertainty" or "fixed"; ``fixed_weights`` overrides defaults per term.
+    ``weighting``: "uncertainty" or "fixed"; ``fixed_weights`` overrides defaults per term;
+    ``dim_loss``: "l1" or "l2" (:func:`loss_terms`).
     ``forward`` returns (total, terms) where terms also has ``raw_sum`` (unweighted sum).
     """
 
     def __init__(self, term_names: tuple[str, ...], weighting: str = "uncertainty",
-                 fixed_weights: dict[str, float] | None = None) -> None:
+                 fixed_weights: dict[str, float] | None = None, dim_loss: str = "l1") -> None:
         super().__init__()
         if weighting not in ("uncertainty", "fixed"):
             raise ValueError(f"loss weighting: expected 'uncertainty' or 'fixed', got {weighting!r}")
+        if dim_loss not in DIM_LOSSES:
+            raise ValueError(f"dimension loss: expected one of {sorted(DIM_LOSSES)}, got {dim_loss!r}")
+        self.dim_loss = dim_loss
         self.term_names = tuple(term_names)
         self.weighting = weighting
         w = dict(DEFAULT_FIXED_WEIGHTS)
@@ -114,7 +135,7 @@ class StereoLoss(nn.Module):
         self.log_vars = nn.Parameter(torch.zeros(len(self.term_names)), requires_grad=weighting == "uncertainty")
 
     def forward(self, raw: dict[str, torch.Tensor], t: dict[str, torch.Tensor]):
-        terms = loss_terms(raw, t)
+        terms = loss_terms(raw, t, self.dim_loss)
         total = raw["hm"].new_zeros((), dtype=torch.float32)
         for i, n in enumerate(self.term_names):
             if self.weighting == "uncertainty":
