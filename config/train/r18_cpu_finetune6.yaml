@@ -1,4 +1,5 @@
-# Stage 8 (models/README.md): fine-tune the stage-6 weights with a squared-error dimension loss,
+# Stage 8 (tried, not shipped: val / tuning AP_3D 47.15 / 43.14 vs stage 6's 47.21 / 46.36;
+# models/README.md): fine-tune the stage-6 weights with a squared-error dimension loss,
 # weighted up. Error analysis of stage 6 (val set): true dimensions fed to solve + alignment
 # would give AP_3D@0.7 Mod 57.5 instead of 46.8, and the stage-6 head predicts car length at
 # the prior (estimate std 0.03 m vs 0.40 m, correlation 0.11): the L1 head sits at the median.
