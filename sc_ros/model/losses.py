@@ -46,22 +46,23 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return -(pos_term.sum() + neg_term.sum()) / num_pos.clamp(min=1.0)
 
 
+def _masked_mean(err: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``err`` over entries where ``mask`` (broadcast to err) is 1."""
+    m = mask.float()
+    if m.dim() < err.dim():
+        m = m.unsqueeze(-1)
+    m = m.expand_as(err)
+    return (err * m).sum() / (m.sum() + 1e-4)
+
+
 def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean |pred - target| over entries where ``mask`` (broadcast to pred) is 1."""
-    m = mask.float()
-    if m.dim() < pred.dim():
-        m = m.unsqueeze(-1)
-    m = m.expand_as(pred)
-    return (torch.abs(pred - target) * m).sum() / (m.sum() + 1e-4)
+    return _masked_mean(torch.abs(pred - target), mask)
 
 
 def masked_l2(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean (pred - target)^2 over entries where ``mask`` (broadcast to pred) is 1."""
-    m = mask.float()
-    if m.dim() < pred.dim():
-        m = m.unsqueeze(-1)
-    m = m.expand_as(pred)
-    return (torch.square(pred - target) * m).sum() / (m.sum() + 1e-4)
+    return _masked_mean(torch.square(pred - target), mask)
 
 
 DIM_LOSSES = {"l1": masked_l1, "l2": masked_l2}
