@@ -4,7 +4,9 @@ Synthetic KITTI-size frames (1242x375, padded to the 1280x384 network input), 2 
 the automatically selected precision. With the shipped model the detections are real; the
 model's own input size is overridden to 1280x384 (the network is fully convolutional).
 Records the median of every stage over the frames, objects per frame, and
-``pipeline.postprocess_fraction`` = (everything after the network) / network time.
+``pipeline.postprocess_fraction`` = (everything after the network) / network time, and
+``pipeline.geometry_fraction``, the same without the dimension refiner (a second, small
+network; its own stage ``dims_refiner``).
 
 The same frames run a second time with 20 objects per frame (score threshold 0, top 20: the
 scenes hold about 6 cars, the rest are low-score detections that go through the solve,
@@ -23,7 +25,8 @@ from sc_ros.data.synth import SynthStereoSource
 from sc_ros.pipeline import StereoDetector
 
 FRAMES = 8
-STAGES = ("preprocess", "network", "decode", "keypoints_solve", "screening", "alignment", "postprocess", "total")
+STAGES = ("preprocess", "network", "decode", "dims_refiner", "keypoints_solve", "screening", "alignment",
+          "postprocess", "total")
 
 
 def main() -> None:
@@ -53,6 +56,9 @@ def _stage_records(prefix: str, det: StereoDetector, frames, trained: bool) -> l
     recs = [record(f"{prefix}.{k}_ms_1280x384", med[k], "ms", None, "lower", None, **detail) for k in STAGES]
     recs.append(record(f"{prefix}.postprocess_fraction", (med["total"] - med["network"] - med["preprocess"])
                        / med["network"], "fraction", 0.10, "lower", f"{prefix}.network_ms_1280x384", **detail))
+    geometry = ("decode", "keypoints_solve", "screening", "alignment")
+    recs.append(record(f"{prefix}.geometry_fraction", sum(med[k] for k in geometry) / med["network"], "fraction",
+                       0.10, "lower", f"{prefix}.network_ms_1280x384", **detail))
     return recs
 
 

@@ -23,6 +23,8 @@ stereo_centernet:
     keypoint_strategy: four
     # Box yaw: network (held at the network's angle) or solve (the paper).
     orientation: network
+    # Apply the checkpoint's dimension refiner (if it has one) before the box solve.
+    dims_refiner: true
     # Alignment search half-range in disparity pixels.
     align_search_px: 4.0
     # Alignment coarse disparity step in pixels.

@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("sc_ros.data.synth_cli", "write a synthetic stereo dataset in the KITTI object layout"),
     "eval": ("sc_ros.eval.cli", "KITTI metrics of a result folder against label_2 ground truth"),
     "train": ("sc_ros.train", "train Stereo CenterNet from a config file"),
+    "train-refiner": ("sc_ros.train_refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),
     "detect": ("sc_ros.detect_cli", "run the detector over a KITTI-layout folder"),
     "bag": ("sc_ros.bag", "rosbag2 / MCAP tools: info, process, replay, make-demo"),

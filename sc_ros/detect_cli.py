@@ -24,6 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keypoint strategy at inference (default: the checkpoint's)")
     p.add_argument("--orientation", choices=ORIENTATION_MODES, default=None,
                    help="box yaw solved (the paper) or held at the network's (default: the detector's)")
+    p.add_argument("--no-dims-refiner", action="store_true",
+                   help="do not apply the checkpoint's dimension refiner (the one-stage network's dims)")
     p.add_argument("--score-threshold", type=float, default=None)
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
@@ -42,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
         opts["keypoint_strategy"] = args.keypoints
     if args.orientation:
         opts["orientation"] = args.orientation
+    if args.no_dims_refiner:
+        opts["dims_refiner"] = False
     if args.score_threshold is not None:
         opts["score_threshold"] = args.score_threshold
     try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)

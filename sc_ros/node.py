@@ -43,7 +43,7 @@ from sc_ros.sync import StereoSynchronizer, SyncedSet
 
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
-                    "keypoint_strategy", "orientation", "align_search_px", "align_search_step_px")
+                    "keypoint_strategy", "orientation", "dims_refiner", "align_search_px", "align_search_step_px")
 
 
 def _stamp_ns(header: Any) -> int:

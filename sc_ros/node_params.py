@@ -38,6 +38,7 @@ PARAMS: tuple[Param, ...] = (
           choices=KEYPOINT_STRATEGIES),
     Param("orientation", "network", "Box yaw: network (held at the network's angle) or solve (the paper).",
           choices=ORIENTATION_MODES),
+    Param("dims_refiner", True, "Apply the checkpoint's dimension refiner (if it has one) before the box solve."),
     Param("align_search_px", 4.0, "Alignment search half-range in disparity pixels.", range=(0.5, 30.0)),
     Param("align_search_step_px", 0.75, "Alignment coarse disparity step in pixels.", range=(0.05, 5.0)),
     Param("class_names", ["Car", "Pedestrian", "Cyclist"],

@@ -41,6 +41,11 @@ Stages (timed in ``last_timing``, milliseconds):
 5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``.
+
+Between decode and the solve, a checkpoint that carries a dimension refiner
+(:mod:`sc_ros.model.refiner`, not in the paper) corrects the dims it was trained to correct
+from full-resolution stereo crops of each detection (``dims_refiner`` option, on by default;
+timed as ``dims_refiner``). The solve and the alignment then use the refined dims.
 """
 
 from __future__ import annotations
@@ -127,8 +132,8 @@ class StereoDetector:
     ``align_search_px`` (disparity pixels either side of the solved box's),
     ``align_search_step_px`` (the coarse disparity step), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
-    module doc), ``class_priors`` (name -> (L, W, H) m)
-    overriding the checkpoint's.
+    module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
+    one), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -151,10 +156,14 @@ class StereoDetector:
         # An explicit input_size means "fit that input" (no training-time content size).
         self.content_size = training_content_size(meta) if input_size is None else None
         self.predictor = Predictor(model, cfg, precision=precision, device=device)
+        self.refiner = meta.get("dims_refiner")
+        if self.refiner is not None:
+            self.refiner.to(device)
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
             "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints, "orientation": "network",
+            "dims_refiner": True,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -172,6 +181,8 @@ class StereoDetector:
                 continue
             if k not in self.options:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
+            if k == "dims_refiner" and not isinstance(v, bool):
+                raise ValueError(f"dims_refiner must be true or false, got {v!r}")
             if k in _CHOICES and v not in _CHOICES[k]:
                 raise ValueError(f"{k} must be one of {_CHOICES[k]}, got {v!r}")
             self.options[k] = v
@@ -197,17 +208,32 @@ class StereoDetector:
                       vertex_threshold=float(self.options["keypoint_threshold"]),
                       k=int(self.options["max_detections"]))
         t3 = time.perf_counter()
-        results, timing = [], {"solve": 0.0, "screening": 0.0, "alignment": 0.0}
+        results, timing = [], {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0}
         for d, p, left, right, cam in zip(dets, pre, lefts, rights, cameras):
             results.append(self._geometry(d, p.scale, left, right, cam, timing))
         t4 = time.perf_counter()
         self.last_timing = {
             "preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "decode": (t3 - t2) * 1e3,
-            "keypoints_solve": timing["solve"] * 1e3, "screening": timing["screening"] * 1e3,
-            "alignment": timing["alignment"] * 1e3, "postprocess": (t4 - t2) * 1e3, "total": (t4 - t0) * 1e3,
+            "dims_refiner": timing["dims_refiner"] * 1e3, "keypoints_solve": timing["solve"] * 1e3,
+            "screening": timing["screening"] * 1e3, "alignment": timing["alignment"] * 1e3,
+            "postprocess": (t4 - t2) * 1e3, "total": (t4 - t0) * 1e3,
             "objects": float(sum(len(r) for r in results)),
         }
         return results
+
+    def network_detections(self, left: np.ndarray, right: np.ndarray, camera: StereoCamera):
+        """The decoded network output of one pair before any geometry: ``(d, box_left,
+        box_right)`` with ``d`` the raw :class:`Detections2D3D` (network-input pixels) and the
+        boxes in camera pixels, clipped to the image (what the later stages use)."""
+        from sc_ros.model.decode import decode
+
+        _check_pair(left, right, camera)
+        p = self.preprocess(left, right)
+        out = self.predictor.forward(self._tensor([p.left]), self._tensor([p.right]))
+        d = decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
+                   vertex_threshold=float(self.options["keypoint_threshold"]),
+                   k=int(self.options["max_detections"]))[0]
+        return (d, *_camera_boxes(d, p.scale, camera))
 
     def preprocess(self, left: np.ndarray, right: np.ndarray) -> Preprocessed:
         """Both images scaled to the content size and padded to the network input (stage 1)."""
@@ -226,13 +252,15 @@ class StereoDetector:
         n = len(d.scores)
         if n == 0:
             return []
+        t0 = time.perf_counter()
+        W = cam.width
+        bl, br = _camera_boxes(d, s, cam)
+        dims = d.dims
+        if self.refiner is not None and self.options["dims_refiner"]:
+            from sc_ros.model.refiner import refine_dims
+
+            dims = refine_dims(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims)
         ta = time.perf_counter()
-        W, H = cam.width, cam.height
-        # Network-input pixels back to camera pixels with the resize's pixel-centre convention
-        # (u_in + 0.5 = s (u + 0.5), as StereoCamera.scaled and cv2.resize): dividing by s alone
-        # puts every coordinate 0.5/s - 0.5 px (0.5 px at half size) up and left.
-        bl = box3d.clip_boxes(_unscale(d.box_left, s), W, H)
-        br = box3d.clip_boxes(_unscale(d.box_right, s), W, H)
         verts = _unscale(d.vertices, s)
         thr = float(self.options["keypoint_threshold"])
         strategy = self.options["keypoint_strategy"]
@@ -258,7 +286,7 @@ class StereoDetector:
         # orientation "network" holds the network's observation angle: theta = alpha + the
         # ray angle follows the solved position (one solve of x, y, z); "solve" frees theta.
         hold = self.options["orientation"] == "network"
-        sol = solve_boxes(cam, bl, br, u_p, d.dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
+        sol = solve_boxes(cam, bl, br, u_p, dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
                           init_location=init, fixed_alpha=d.alpha if hold else None)
         loc, ry = sol.location, sol.rotation_y
         tb = time.perf_counter()
@@ -273,10 +301,10 @@ class StereoDetector:
             if four and strategy in ("four", "all_vertices"):
                 # The paper's "four": the predicted boundary vertices (those the solved box puts
                 # leftmost and rightmost) bound the aligned region; undetected ones fall back.
-                ends = np.stack(boundary_vertex_indices(cam, d.dims[idx], loc[idx], ry[idx]), axis=1)
+                ends = np.stack(boundary_vertex_indices(cam, dims[idx], loc[idx], ry[idx]), axis=1)
                 cok = d.vertex_scores[idx[:, None], ends] >= thr
                 columns = np.where(cok, verts[idx[:, None], ends, 0], np.nan)
-            res = align_boxes(cam, left, right, d.dims[idx], loc[idx], ry[idx], box_left=bl[idx],
+            res = align_boxes(cam, left, right, dims[idx], loc[idx], ry[idx], box_left=bl[idx],
                               box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
                               solve_rotation=not hold,
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
@@ -286,18 +314,30 @@ class StereoDetector:
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined
         td = time.perf_counter()
+        timing["dims_refiner"] += ta - t0
         timing["solve"] += tb - ta
         timing["screening"] += tc - tb
         timing["alignment"] += td - tc
         out = []
         names = self.cfg.class_names
-        kps = cam.project_left(box3d.bottom_vertices(d.dims, loc, ry))
+        kps = cam.project_left(box3d.bottom_vertices(dims, loc, ry))
         for i in np.where(good)[0]:
             alpha = float(box3d.ry_to_alpha(ry[i], loc[i, 0], loc[i, 2]))
             out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(d.scores[i]), box_left=bl[i],
-                                box_right=br[i], dims=d.dims[i], location=loc[i], rotation_y=float(ry[i]),
+                                box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out
+
+
+def _camera_boxes(d, s: tuple[float, float], cam: StereoCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right boxes of a decode in camera pixels, clipped to the image.
+
+    Network-input pixels go back to camera pixels with the resize's pixel-centre convention
+    (u_in + 0.5 = s (u + 0.5), as StereoCamera.scaled and cv2.resize): dividing by s alone
+    puts every coordinate 0.5/s - 0.5 px (0.5 px at half size) up and left.
+    """
+    return (box3d.clip_boxes(_unscale(d.box_left, s), cam.width, cam.height),
+            box3d.clip_boxes(_unscale(d.box_right, s), cam.width, cam.height))
 
 
 def _unscale(coords: np.ndarray, s: tuple[float, float]) -> np.ndarray:

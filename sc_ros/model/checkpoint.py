@@ -12,6 +12,9 @@ Layout (``torch.save`` of a plain dict, format ``FORMAT``):
   for exact resume
 - ``train_config``: the full training config as run; ``revision``: ``git rev-parse HEAD``
   of the source tree (plus "-dirty" when it had local changes), or "unknown"
+- ``dims_refiner`` (optional, added by ``sc-ros train-refiner``): ``config``
+  (:class:`~sc_ros.model.refiner.RefinerConfig` dict), ``state`` (its float32 state dict) and
+  ``trained`` (how it was trained and what it measured)
 
 Release checkpoints (``save_release``, what ``models/`` ships) hold ``model_int8`` instead of
 ``model``: every conv/linear weight with at least ``min_numel`` elements stored as int8 with
@@ -143,7 +146,8 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
 
     Returns ``(model, meta)`` with meta keys: ``config`` (:class:`ModelConfig`),
     ``class_names``, ``class_priors`` (name -> (L, W, H)), ``center_threshold``,
-    ``vertex_threshold``, ``step``, ``epoch``, ``train_config``, ``revision``.
+    ``vertex_threshold``, ``step``, ``epoch``, ``train_config``, ``revision``,
+    ``dims_refiner`` (the :class:`~sc_ros.model.refiner.DimsRefiner` in eval mode, or None).
     """
     ckpt = read_checkpoint(path)
     try:
@@ -153,6 +157,17 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     model = StereoCenterNet(cfg)
     load_state_strict(model, ckpt["model"], where=str(path))
     model.to(device).eval()
+    refiner = None
+    if ckpt.get("dims_refiner"):
+        from .refiner import DimsRefiner, RefinerConfig
+
+        r = ckpt["dims_refiner"]
+        try:
+            refiner = DimsRefiner(RefinerConfig.from_dict(dict(r["config"])))
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{path}: dims_refiner: {e}") from e
+        load_state_strict(refiner, r["state"], where=f"{path}: dims_refiner")
+        refiner.eval()
     meta = {
         "config": cfg,
         "class_names": cfg.class_names,
@@ -163,6 +178,7 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
         "epoch": ckpt.get("epoch", 0),
         "train_config": ckpt.get("train_config", {}),
         "revision": ckpt.get("revision", "unknown"),
+        "dims_refiner": refiner,
     }
     return model, meta
 
@@ -189,7 +205,7 @@ def save_release(src: str | os.PathLike, dst: str | os.PathLike, min_numel: int 
     """Write the small inference checkpoint of ``src``: int8 weights, no optimiser/RNG state."""
     ck = read_checkpoint(src)
     keep = {k: ck[k] for k in ("format", "model_config", "class_names", "class_priors", "step", "epoch",
-                               "train_config", "revision") if k in ck}
+                               "train_config", "revision", "dims_refiner") if k in ck}
     keep["model_int8"] = pack_int8_state(ck["model"], min_numel)
     keep["released_from"] = Path(src).name
     dst = Path(dst)

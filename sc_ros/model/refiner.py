@@ -1,0 +1,168 @@
+"""Dimension refiner: a small second-stage CNN that corrects the network's box dimensions
+from stereo crops around each detection (not in the paper; models/README.md).
+
+Why: the one-stage head regresses (h, w, l) from the features of the centre cell only, and
+on CPU-sized training it stays close to the class prior (error analysis in models/README.md).
+The refiner looks at the whole object instead: left and right image crops around the
+detected left / right boxes, at the camera image's full resolution, plus the box's metric
+size at the depth its disparity gives, the observation angle and the network's dims. It
+predicts a correction of the network's dims; which of h, w, l the detector applies is a
+property of the trained refiner (``apply``), chosen on a tuning set, because a dimension
+the crops do not determine (the length of a car seen from behind) is better left at the
+network's value.
+
+Encoding (``encode`` / ``decode``, side by side; round-trip tested): target = GT dims -
+network dims (metres, h, w, l); decoded dims = network dims + correction x apply mask.
+
+Crops: ``CROP_H`` x ``CROP_W`` pixels, the box widened by ``MARGIN_X`` of its width on each
+side and ``MARGIN_Y`` of its height above and below (so the object's true ends are inside
+even where the box is short), resampled with the resize's pixel-centre convention; left
+crop channels 0-2, right crop channels 3-5, RGB uint8.
+
+Mirror symmetry (augmentation and the averaged second pass at inference): mirroring the
+stereo pair left-right and swapping the images is another valid stereo pair; its crops are
+the swapped, mirrored crops, the observation angle becomes pi - alpha (cos alpha changes
+sign, sin alpha stays) and the dims do not change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+import torch
+import torch.nn as nn
+
+CROP_H, CROP_W = 48, 128
+MARGIN_X, MARGIN_Y = 0.25, 0.15
+DEPTH_SCALE = 40.0  # metres; scales the depth input to about 1
+N_SCALARS = 8       # box width, box height (m), sin, cos alpha, depth / DEPTH_SCALE, h, w, l
+DIM_NAMES = ("h", "w", "l")
+
+
+@dataclass(frozen=True)
+class RefinerConfig:
+    """What a trained refiner needs to be rebuilt and applied (stored in the checkpoint)."""
+
+    apply: tuple[str, ...] = ("h",)   # dims the detector replaces with the refined ones
+    width: int = 32                   # channels of the first stage (x1, x1.5, x2, x3)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "apply": list(self.apply)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RefinerConfig:
+        apply = tuple(d.get("apply", ("h",)))
+        bad = [a for a in apply if a not in DIM_NAMES]
+        if bad:
+            raise ValueError(f"refiner apply: unknown dimension(s) {bad} (choose from {DIM_NAMES})")
+        return cls(apply=apply, width=int(d.get("width", 32)))
+
+    def mask(self) -> np.ndarray:
+        return np.array([n in self.apply for n in DIM_NAMES], np.float64)
+
+
+class DimsRefiner(nn.Module):
+    """(crops (N, 6, CROP_H, CROP_W) float in [-1, 1], scalars (N, N_SCALARS)) -> (N, 3) metres."""
+
+    def __init__(self, cfg: RefinerConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or RefinerConfig()
+        c = self.cfg.width
+        chans = [6, c, c * 3 // 2, c * 2, c * 3]
+        layers: list[nn.Module] = []
+        for a, b in zip(chans[:-1], chans[1:]):  # four stride-2 stages: 48x128 -> 3x8
+            layers += [nn.Conv2d(a, b, 3, 2, 1, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True),
+                       nn.Conv2d(b, b, 3, 1, 1, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+        self.conv = nn.Sequential(*layers)
+        # Flattened, not pooled: where the object's ends lie in the crop is the information.
+        self.fc = nn.Sequential(nn.Linear(chans[-1] * (CROP_H // 16) * (CROP_W // 16) + N_SCALARS, 256),
+                                nn.ReLU(inplace=True), nn.Linear(256, 3))
+        # Zero output at start: an untrained refiner leaves the network's dims unchanged.
+        nn.init.zeros_(self.fc[-1].weight)
+        nn.init.zeros_(self.fc[-1].bias)
+
+    def forward(self, crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+        return self.fc(torch.cat([self.conv(crops).flatten(1), scalars], 1))
+
+
+# ---- inputs ---------------------------------------------------------------------------------
+def crop(image: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """The widened ``box`` (x1, y1, x2, y2 px) of ``image`` resampled to CROP_H x CROP_W;
+    outside the image is black."""
+    x1, y1, x2, y2 = (float(v) for v in box)
+    w, h = max(x2 - x1, 2.0), max(y2 - y1, 2.0)
+    X1, Y1 = x1 - MARGIN_X * w, y1 - MARGIN_Y * h
+    sx, sy = CROP_W / (w * (1 + 2 * MARGIN_X)), CROP_H / (h * (1 + 2 * MARGIN_Y))
+    # image column u -> crop column c with c + 0.5 = sx (u + 0.5 - X1), rows alike (bilinear;
+    # warpAffine has no area filter, so small crops of big boxes alias a little)
+    M = np.array([[sx, 0.0, sx * (0.5 - X1) - 0.5], [0.0, sy, sy * (0.5 - Y1) - 0.5]], np.float32)
+    return cv2.warpAffine(image, M, (CROP_W, CROP_H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+
+def inputs(left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float, box_left: np.ndarray,
+           box_right: np.ndarray, alpha: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Crops (N, 6, CROP_H, CROP_W) uint8 and scalars (N, N_SCALARS) float32 of N detections.
+
+    Boxes in camera pixels of the full-size images, ``fx``/``fy`` px and ``baseline`` m of
+    that camera, ``alpha`` radians, ``dims`` (h, w, l) m. The depth comes from the boxes'
+    centre disparity, only to give the crop a metric size.
+    """
+    box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
+    box_right = np.asarray(box_right, np.float64).reshape(-1, 4)
+    n = len(box_left)
+    crops = np.zeros((n, 6, CROP_H, CROP_W), np.uint8)
+    for i in range(n):
+        crops[i, :3] = crop(left, box_left[i]).transpose(2, 0, 1)
+        crops[i, 3:] = crop(right, box_right[i]).transpose(2, 0, 1)
+    disp = np.maximum((box_left[:, 0] + box_left[:, 2] - box_right[:, 0] - box_right[:, 2]) / 2, 0.5)
+    z = fx * baseline / disp
+    scal = np.stack([(box_left[:, 2] - box_left[:, 0]) * z / fx, (box_left[:, 3] - box_left[:, 1]) * z / fy,
+                     np.sin(alpha), np.cos(alpha), z / DEPTH_SCALE, *np.asarray(dims, np.float64).reshape(n, 3).T], 1)
+    return crops, scal.astype(np.float32)
+
+
+def to_float(crops: torch.Tensor) -> torch.Tensor:
+    """uint8 crops -> float in [-1, 1]."""
+    return crops.float() / 127.5 - 1.0
+
+
+def mirror(crops: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The inputs of the mirrored, swapped stereo pair (module doc)."""
+    m = torch.cat([crops[:, 3:], crops[:, :3]], 1).flip(3)
+    s = scalars.clone()
+    s[:, 3] = -s[:, 3]
+    return m, s
+
+
+# ---- encode / decode ------------------------------------------------------------------------
+def encode(gt_dims: np.ndarray, net_dims: np.ndarray) -> np.ndarray:
+    """Training target: GT dims - network dims (N, 3) metres."""
+    return (np.asarray(gt_dims, np.float64) - np.asarray(net_dims, np.float64)).astype(np.float32)
+
+
+def decode(net_dims: np.ndarray, correction: np.ndarray, cfg: RefinerConfig) -> np.ndarray:
+    """Refined dims: the network's plus the correction on the dims ``cfg.apply`` names."""
+    return np.asarray(net_dims, np.float64) + np.asarray(correction, np.float64) * cfg.mask()
+
+
+@torch.no_grad()
+def predict(model: DimsRefiner, crops: np.ndarray, scalars: np.ndarray, batch: int = 256) -> np.ndarray:
+    """Correction (N, 3) m: the mean of the direct and the mirrored pass."""
+    model.eval()
+    out = []
+    for i in range(0, len(crops), batch):
+        c = to_float(torch.from_numpy(crops[i:i + batch]))
+        s = torch.from_numpy(scalars[i:i + batch])
+        out.append(((model(c, s) + model(*mirror(c, s))) / 2).numpy())
+    return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
+
+
+def refine_dims(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
+                box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """The detector's stage: refined (N, 3) dims for N detections (arguments as :func:`inputs`)."""
+    if len(box_left) == 0:
+        return np.asarray(dims, np.float64).reshape(0, 3)
+    crops, scal = inputs(left, right, fx, fy, baseline, box_left, box_right, alpha, dims)
+    return decode(dims, predict(model, crops, scal), model.cfg)

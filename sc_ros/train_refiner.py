@@ -1,0 +1,171 @@
+"""``sc-ros train-refiner``: train the dimension refiner (:mod:`sc_ros.model.refiner`) of a
+detector checkpoint and write the checkpoint with the refiner added.
+
+The training examples are the detector's own detections: every image of ``--data`` goes
+through the network (decode only), each detection whose left box overlaps a ground-truth
+object of its class (2D IoU >= ``--match-iou``) becomes one example (stereo crops around the
+*detected* boxes, so the refiner learns on the box errors it will see), with target GT dims -
+network dims. Smooth-L1 loss, AdamW with a one-cycle schedule, the mirrored-swapped pair as
+augmentation (p = 0.5) and a small brightness / contrast jitter; seeded, so a run repeats.
+
+``--val DIR`` (optional) reports the median absolute error of h, w, l before and after the
+refiner on another folder's matched detections; the numbers are stored under
+``dims_refiner.trained`` in the output checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sc_ros.model.refiner import DIM_NAMES, RefinerConfig
+
+
+def collect(det, root: str, split: str | None = None, limit: int | None = None, match_iou: float = 0.5,
+            log=None) -> dict[str, np.ndarray]:
+    """Examples of one KITTI-layout folder: crops (N, 6, h, w) uint8, scalars, net dims, GT dims."""
+    from sc_ros.data.kitti import KittiObjectDataset
+    from sc_ros.geometry.iou import iou_2d
+    from sc_ros.model.refiner import inputs
+
+    ds = KittiObjectDataset(root, split=split, classes=None)
+    n_img = min(limit, len(ds)) if limit else len(ds)
+    names = det.class_names
+    parts: dict[str, list] = {"crops": [], "scalars": [], "net": [], "gt": []}
+    for i in range(n_img):
+        s = ds[i]
+        d, bl, br = det.network_detections(s.left, s.right, s.camera)
+        gts = [g for g in s.labels if g.type in names]
+        if len(d.scores) == 0 or not gts:
+            continue
+        ov = iou_2d(bl, np.array([g.bbox for g in gts]))
+        same = np.array([[names[c] == g.type for g in gts] for c in d.class_ids])
+        ov = np.where(same, ov, 0.0)
+        j = ov.argmax(1)
+        keep = ov[np.arange(len(j)), j] >= match_iou
+        if not keep.any():
+            continue
+        cam = s.camera
+        crops, scal = inputs(s.left, s.right, cam.fx, cam.fy, cam.baseline, bl[keep], br[keep], d.alpha[keep],
+                             d.dims[keep])
+        parts["crops"].append(crops)
+        parts["scalars"].append(scal)
+        parts["net"].append(d.dims[keep].astype(np.float32))
+        parts["gt"].append(np.array([gts[k].dims for k in j[keep]], np.float32))
+        if log and (i + 1) % 200 == 0:
+            log(f"  {root}: {i + 1}/{n_img} images, {sum(len(c) for c in parts['crops'])} examples")
+    if not parts["crops"]:
+        raise ValueError(f"{root}: no detection matched a ground-truth object (IoU >= {match_iou})")
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def dim_errors(net: np.ndarray, refined: np.ndarray, gt: np.ndarray) -> dict[str, list[float]]:
+    """Median |error| (m) of each dimension, network -> refined."""
+    return {n: [float(np.median(np.abs(net[:, k] - gt[:, k]))), float(np.median(np.abs(refined[:, k] - gt[:, k])))]
+            for k, n in enumerate(DIM_NAMES)}
+
+
+def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, batch: int = 128, lr: float = 2e-3,
+          seed: int = 0, log=None):
+    """Train a :class:`DimsRefiner` on :func:`collect` output; returns it in eval mode."""
+    import torch
+    import torch.nn.functional as F
+
+    from sc_ros.model.refiner import DimsRefiner, encode, mirror, to_float
+
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    model = DimsRefiner(cfg)
+    crops = torch.from_numpy(data["crops"])
+    scal = torch.from_numpy(data["scalars"])
+    target = torch.from_numpy(encode(data["gt"], data["net"]))
+    opt = torch.optim.AdamW(model.parameters(), lr=lr / 2, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
+    model.train()
+    t0 = time.perf_counter()
+    for it in range(steps):
+        idx = torch.randint(0, len(crops), (batch,), generator=gen)
+        x, s, y = to_float(crops[idx]), scal[idx], target[idx]
+        flip = torch.rand(batch, generator=gen) < 0.5
+        if flip.any():
+            x[flip], s[flip] = mirror(x[flip], s[flip])
+        gain = 1 + 0.2 * (torch.rand(batch, 1, 1, 1, generator=gen) - 0.5)
+        bias = 0.2 * (torch.rand(batch, 1, 1, 1, generator=gen) - 0.5)
+        loss = F.smooth_l1_loss(model(x * gain + bias, s), y, beta=0.05)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        if log and (it % 250 == 0 or it == steps - 1):
+            log(f"  step {it}/{steps} loss {loss.item():.4f} ({time.perf_counter() - t0:.0f} s)")
+    return model.eval()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", help="detector checkpoint (default: the shipped model)")
+    p.add_argument("--data", required=True, help="KITTI-layout training folder (e.g. from sc-ros synth)")
+    p.add_argument("--split", default=None, help="split file or name of --data (default: every image)")
+    p.add_argument("--val", default=None, help="folder to report the dims' errors on (every image)")
+    p.add_argument("--out", required=True, help="output checkpoint (the input plus the refiner)")
+    p.add_argument("--apply", default="h", help="comma list of the dims the detector replaces (h,w,l)")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--match-iou", type=float, default=0.5)
+    p.add_argument("--limit", type=int, default=None, help="only the first N images of --data")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from sc_ros.model.checkpoint import CheckpointError
+    from sc_ros.model.refiner import predict
+    from sc_ros.pipeline import StereoDetector, default_model_path
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    src = Path(args.checkpoint or default_model_path())
+    try:
+        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()]})
+        det = StereoDetector(src, dims_refiner=False)
+        t0 = time.perf_counter()
+        data = collect(det, args.data, args.split, args.limit, args.match_iou, log)
+        log(f"{len(data['crops'])} training examples from {args.data} ({time.perf_counter() - t0:.0f} s)")
+        t1 = time.perf_counter()
+        model = train(data, cfg, steps=args.steps, batch=args.batch_size, lr=args.lr, seed=args.seed, log=log)
+        wall = time.perf_counter() - t1
+        record = {"data": str(args.data), "split": args.split, "examples": int(len(data["crops"])),
+                  "steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
+                  "train_seconds": round(wall, 1), "detector": src.name}
+        if args.val:
+            v = collect(det, args.val, None, None, args.match_iou, log)
+            from sc_ros.model.refiner import decode
+
+            full = RefinerConfig(apply=DIM_NAMES, width=cfg.width)
+            err = dim_errors(v["net"], decode(v["net"], predict(model, v["crops"], v["scalars"]), full), v["gt"])
+            record["val"] = {"data": str(args.val), "examples": int(len(v["crops"])), "median_abs_error_m": err}
+            for n, (a, b) in err.items():
+                log(f"val {n}: median |error| {a:.3f} -> {b:.3f} m{'' if n in cfg.apply else ' (not applied)'}")
+    except (CheckpointError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    ckpt = torch.load(src, map_location="cpu", weights_only=False)
+    ckpt["dims_refiner"] = {"config": cfg.to_dict(), "trained": record,
+                            "state": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    torch.save(ckpt, tmp)
+    os.replace(tmp, out)
+    log(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB; refiner applies {', '.join(cfg.apply)})")
+    return 0

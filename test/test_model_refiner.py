@@ -1,0 +1,180 @@
+"""Dimension refiner: crops, inputs, encode/decode, mirror, training CLI and the detector stage."""
+
+import numpy as np
+import pytest
+import torch
+
+from sc_ros.model import refiner as R
+from sc_ros.model.checkpoint import load_model, save_release
+
+
+def test_encode_decode_round_trip():
+    rng = np.random.default_rng(0)
+    net = rng.uniform([1.3, 1.5, 3.5], [1.8, 1.8, 4.5], (20, 3))
+    gt = rng.uniform([1.3, 1.5, 3.5], [1.8, 1.8, 4.5], (20, 3))
+    every = R.RefinerConfig(apply=R.DIM_NAMES)
+    np.testing.assert_allclose(R.decode(net, R.encode(gt, net), every), gt, atol=1e-6)
+    only_h = R.decode(net, R.encode(gt, net), R.RefinerConfig(apply=("h",)))
+    np.testing.assert_allclose(only_h[:, 0], gt[:, 0], atol=1e-6)
+    np.testing.assert_array_equal(only_h[:, 1:], net[:, 1:])
+
+
+def test_config_rejects_unknown_dimensions():
+    with pytest.raises(ValueError, match="unknown dimension"):
+        R.RefinerConfig.from_dict({"apply": ["h", "depth"]})
+    assert R.RefinerConfig.from_dict(R.RefinerConfig(apply=("h", "w")).to_dict()).apply == ("h", "w")
+
+
+def test_crop_puts_the_box_inside_its_margins():
+    img = np.zeros((375, 1242, 3), np.uint8)
+    x1, y1, x2, y2 = 400, 150, 700, 250  # pixel columns 400..699, rows 150..249 white
+    img[y1:y2, x1:x2] = 255
+    c = R.crop(img, np.array([x1, y1, x2, y2], float))
+    assert c.shape == (R.CROP_H, R.CROP_W, 3)
+    cols = np.where(c[R.CROP_H // 2, :, 0] > 127)[0]
+    rows = np.where(c[:, R.CROP_W // 2, 0] > 127)[0]
+    fx = R.MARGIN_X / (1 + 2 * R.MARGIN_X)
+    fy = R.MARGIN_Y / (1 + 2 * R.MARGIN_Y)
+    assert abs(cols[0] - fx * R.CROP_W) <= 1 and abs(cols[-1] + 1 - (1 - fx) * R.CROP_W) <= 1
+    assert abs(rows[0] - fy * R.CROP_H) <= 1 and abs(rows[-1] + 1 - (1 - fy) * R.CROP_H) <= 1
+    # a box half outside the image: the outside is black, not an error
+    edge = R.crop(img, np.array([-100, 150, 100, 250], float))
+    assert edge[:, :10].max() == 0
+
+
+def test_inputs_give_the_metric_box_size_at_the_disparity_depth():
+    img = np.zeros((375, 1242, 3), np.uint8)
+    bl = np.array([[500.0, 150.0, 600.0, 200.0]])
+    br = bl - np.array([20.0, 0.0, 20.0, 0.0])          # disparity 20 px
+    fx, fy, b = 720.0, 720.0, 0.54                      # z = 720 * 0.54 / 20 = 19.44 m
+    crops, s = R.inputs(img, img, fx, fy, b, bl, br, np.array([0.3]), np.array([[1.5, 1.6, 3.9]]))
+    assert crops.shape == (1, 6, R.CROP_H, R.CROP_W) and crops.dtype == np.uint8
+    np.testing.assert_allclose(s[0], [100 * 19.44 / 720, 50 * 19.44 / 720, np.sin(0.3), np.cos(0.3),
+                                      19.44 / R.DEPTH_SCALE, 1.5, 1.6, 3.9], rtol=1e-5)
+
+
+def test_mirror_swaps_flips_and_negates_cos_alpha():
+    x = torch.arange(2 * 6 * 4 * 8, dtype=torch.float32).reshape(2, 6, 4, 8)
+    s = torch.randn(2, R.N_SCALARS)
+    mx, ms = R.mirror(x, s)
+    torch.testing.assert_close(mx[:, :3], x[:, 3:].flip(3))
+    torch.testing.assert_close(mx[:, 3:], x[:, :3].flip(3))
+    torch.testing.assert_close(ms[:, 3], -s[:, 3])
+    torch.testing.assert_close(ms[:, [0, 1, 2, 4, 5, 6, 7]], s[:, [0, 1, 2, 4, 5, 6, 7]])
+    bx, bs = R.mirror(mx, ms)
+    torch.testing.assert_close(bx, x)
+    torch.testing.assert_close(bs, s)
+
+
+def test_mirrored_pair_crops_are_the_mirrored_crops():
+    """The mirror used in training and at inference is what the mirrored, swapped stereo pair gives."""
+    rng = np.random.default_rng(1)
+    left = cv_smooth(rng.integers(0, 255, (120, 320, 3), dtype=np.uint8))
+    right = cv_smooth(rng.integers(0, 255, (120, 320, 3), dtype=np.uint8))
+    W = 320
+    bl, br = np.array([[100.0, 30.0, 180.0, 90.0]]), np.array([[90.0, 30.0, 170.0, 90.0]])
+    mir = lambda b: np.stack([W - b[:, 2], b[:, 1], W - b[:, 0], b[:, 3]], 1)  # noqa: E731 - pixel edges
+    c, s = R.inputs(left, right, 300.0, 300.0, 0.5, bl, br, np.array([0.4]), np.array([[1.5, 1.6, 3.9]]))
+    cm, sm = R.inputs(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]), 300.0, 300.0, 0.5,
+                      mir(br), mir(bl), np.array([np.pi - 0.4]), np.array([[1.5, 1.6, 3.9]]))
+    ex, es = R.mirror(torch.from_numpy(c).float(), torch.from_numpy(s))
+    assert np.abs(ex.numpy() - cm.astype(np.float32)).mean() < 1.0
+    np.testing.assert_allclose(es.numpy(), sm, atol=1e-5)
+
+
+def cv_smooth(img):
+    import cv2
+
+    return cv2.GaussianBlur(img, (7, 7), 2.0)
+
+
+def test_an_untrained_refiner_leaves_the_dims():
+    model = R.DimsRefiner()
+    img = np.full((375, 1242, 3), 90, np.uint8)
+    bl = np.array([[500.0, 150.0, 600.0, 200.0], [100.0, 160.0, 180.0, 210.0]])
+    dims = np.array([[1.5, 1.6, 3.9], [1.4, 1.7, 4.1]])
+    out = R.refine_dims(model, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    np.testing.assert_allclose(out, dims)
+    assert R.refine_dims(model, img, img, 720.0, 720.0, 0.54, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0),
+                         np.zeros((0, 3))).shape == (0, 3)
+
+
+def test_training_fits_a_correction_the_crops_show():
+    """A learnable toy: the target h correction is the brightness of the left crop."""
+    g = torch.Generator().manual_seed(0)
+    n = 256
+    level = torch.randint(0, 255, (n,), generator=g)
+    crops = level.view(n, 1, 1, 1).expand(n, 6, R.CROP_H, R.CROP_W).to(torch.uint8).numpy().copy()
+    net = np.tile([1.5, 1.6, 3.9], (n, 1)).astype(np.float32)
+    gt = net.copy()
+    gt[:, 0] += (level.numpy() / 255.0 - 0.5) * 0.4
+    data = {"crops": crops, "scalars": np.zeros((n, R.N_SCALARS), np.float32), "net": net, "gt": gt}
+    from sc_ros.train_refiner import train
+
+    model = train(data, R.RefinerConfig(apply=("h",), width=8), steps=150, batch=64, lr=3e-3, seed=0)
+    pred = R.predict(model, crops, data["scalars"])
+    before = np.median(np.abs(gt[:, 0] - net[:, 0]))
+    after = np.median(np.abs(gt[:, 0] - net[:, 0] - pred[:, 0]))
+    assert after < 0.5 * before
+
+
+@pytest.fixture(scope="module")
+def tiny_folder(tmp_path_factory):
+    from sc_ros.data.kitti import write_sample
+    from sc_ros.data.synth import SynthStereoSource
+
+    root = tmp_path_factory.mktemp("refiner_data")
+    src = SynthStereoSource(seed=4711, n_frames=4)
+    for i in range(4):
+        write_sample(root, src[i])
+    return root
+
+
+def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tmp_path, capsys):
+    from sc_ros.cli import main
+    from sc_ros.data.kitti import KittiObjectDataset
+    from sc_ros.pipeline import StereoDetector, default_model_path
+
+    out = tmp_path / "with_refiner.pt"
+    rc = main(["train-refiner", "--data", str(tiny_folder), "--val", str(tiny_folder), "--out", str(out),
+               "--steps", "5", "--batch-size", "8", "--apply", "h,w"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "training examples" in text and "val h: median |error|" in text
+    _, meta = load_model(out)
+    ref = meta["dims_refiner"]
+    assert isinstance(ref, R.DimsRefiner) and ref.cfg.apply == ("h", "w")
+    trained = torch.load(out, weights_only=False)["dims_refiner"]["trained"]
+    assert trained["steps"] == 5 and trained["examples"] > 0 and "val" in trained
+    # the release keeps the refiner
+    rel = save_release(out, tmp_path / "release.pt")
+    assert load_model(rel)[1]["dims_refiner"].cfg.apply == ("h", "w")
+    # the detector applies it to h and w only, and not at all when switched off
+    s = KittiObjectDataset(tiny_folder, split=None)[0]
+    det = StereoDetector(out, precision="fp32", dense_alignment="none")
+    d, bl, br = det.network_detections(s.left, s.right, s.camera)
+    assert len(d.scores) > 0
+    refined = R.refine_dims(det.refiner, s.left, s.right, s.camera.fx, s.camera.fy, s.camera.baseline, bl, br,
+                            d.alpha, d.dims)
+    np.testing.assert_array_equal(refined[:, 2], d.dims[:, 2])
+    assert np.abs(refined[:, :2] - d.dims[:, :2]).max() > 0
+    on = det.detect(s.left, s.right, s.camera)
+    det.set_options(dims_refiner=False)
+    off = det.detect(s.left, s.right, s.camera)
+    plain = StereoDetector(default_model_path(), precision="fp32", dense_alignment="none", dims_refiner=False)
+    base = plain.detect(s.left, s.right, s.camera)
+    assert [o.dims.tolist() for o in off] == [o.dims.tolist() for o in base]
+    assert any(not np.allclose(a.dims, b.dims) for a, b in zip(on, off))
+    assert "dims_refiner" in det.last_timing
+    with pytest.raises(ValueError, match="dims_refiner must be"):
+        det.set_options(dims_refiner="yes")
+
+
+def test_train_refiner_cli_reports_bad_input(tiny_folder, tmp_path, capsys):
+    from sc_ros.cli import main
+
+    assert main(["train-refiner", "--data", str(tiny_folder), "--out", str(tmp_path / "x.pt"),
+                 "--apply", "h,depth"]) == 2
+    assert "unknown dimension" in capsys.readouterr().err
+    assert main(["train-refiner", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "x.pt")]) == 2
+    assert not (tmp_path / "x.pt").exists()
