@@ -257,9 +257,10 @@ class StereoDetector:
         bl, br = _camera_boxes(d, s, cam)
         dims = d.dims
         if self.refiner is not None and self.options["dims_refiner"]:
-            from sc_ros.model.refiner import refine_dims
+            from sc_ros.model.refiner import refine
 
-            dims = refine_dims(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims)
+            dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims)
+            bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
         thr = float(self.options["keypoint_threshold"])

@@ -5,8 +5,10 @@ The training examples are the detector's own detections: every image of ``--data
 through the network (decode only), each detection whose left box overlaps a ground-truth
 object of its class (2D IoU >= ``--match-iou``) becomes one example (stereo crops around the
 *detected* boxes, so the refiner learns on the box errors it will see), with target GT dims -
-network dims. Smooth-L1 loss, AdamW with a one-cycle schedule, the mirrored-swapped pair as
-augmentation (p = 0.5) and a small brightness / contrast jitter; seeded, so a run repeats.
+network dims and, with ``--boxes``, the box-edge corrections to the GT left box and the GT 3D
+box projected into the right image (as the stereo AP_2D defines right boxes). Smooth-L1
+loss, AdamW with a one-cycle schedule, the mirrored-swapped pair as augmentation (p = 0.5)
+and a small brightness / contrast jitter; seeded, so a run repeats.
 
 ``--val DIR`` (optional) reports the median absolute error of h, w, l before and after the
 refiner on another folder's matched detections; the numbers are stored under
@@ -28,15 +30,18 @@ from sc_ros.model.refiner import DIM_NAMES, RefinerConfig
 
 def collect(det, root: str, split: str | None = None, limit: int | None = None, match_iou: float = 0.5,
             log=None) -> dict[str, np.ndarray]:
-    """Examples of one KITTI-layout folder: crops (N, 6, h, w) uint8, scalars, net dims, GT dims."""
+    """Examples of one KITTI-layout folder: crops (N, 6, h, w) uint8, scalars, net / GT dims,
+    detected / GT boxes (left (N, 4), right (N, 4), px)."""
     from sc_ros.data.kitti import KittiObjectDataset
+    from sc_ros.eval.loader import gt_right_boxes
     from sc_ros.geometry.iou import iou_2d
     from sc_ros.model.refiner import inputs
 
     ds = KittiObjectDataset(root, split=split, classes=None)
     n_img = min(limit, len(ds)) if limit else len(ds)
     names = det.class_names
-    parts: dict[str, list] = {"crops": [], "scalars": [], "net": [], "gt": []}
+    parts: dict[str, list] = {k: [] for k in ("crops", "scalars", "net", "gt", "box_left", "box_right",
+                                              "gt_left", "gt_right")}
     for i in range(n_img):
         s = ds[i]
         d, bl, br = det.network_detections(s.left, s.right, s.camera)
@@ -57,6 +62,10 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
         parts["scalars"].append(scal)
         parts["net"].append(d.dims[keep].astype(np.float32))
         parts["gt"].append(np.array([gts[k].dims for k in j[keep]], np.float32))
+        parts["box_left"].append(bl[keep])
+        parts["box_right"].append(br[keep])
+        parts["gt_left"].append(np.array([gts[k].bbox for k in j[keep]], np.float64))
+        parts["gt_right"].append(gt_right_boxes([gts[k] for k in j[keep]], cam))
         if log and (i + 1) % 200 == 0:
             log(f"  {root}: {i + 1}/{n_img} images, {sum(len(c) for c in parts['crops'])} examples")
     if not parts["crops"]:
@@ -64,10 +73,28 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
-def dim_errors(net: np.ndarray, refined: np.ndarray, gt: np.ndarray) -> dict[str, list[float]]:
-    """Median |error| (m) of each dimension, network -> refined."""
-    return {n: [float(np.median(np.abs(net[:, k] - gt[:, k]))), float(np.median(np.abs(refined[:, k] - gt[:, k])))]
-            for k, n in enumerate(DIM_NAMES)}
+def median_errors(before: np.ndarray, after: np.ndarray, gt: np.ndarray, names) -> dict[str, list[float]]:
+    """Median |error| of each column, before -> after."""
+    return {n: [float(np.median(np.abs(before[:, k] - gt[:, k]))), float(np.median(np.abs(after[:, k] - gt[:, k])))]
+            for k, n in enumerate(names)}
+
+
+BOX_EDGES = ("left x1", "left y1", "left x2", "left y2", "right x1", "right x2")
+
+
+def _edges(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    return np.concatenate([left, right[:, [0, 2]]], 1)
+
+
+def targets(data: dict[str, np.ndarray], cfg: RefinerConfig) -> np.ndarray:
+    """Training targets (N, cfg.n_out) of :func:`collect` output."""
+    from sc_ros.model.refiner import encode, encode_boxes
+
+    t = encode(data["gt"], data["net"])
+    if cfg.boxes:
+        t = np.concatenate([t, encode_boxes(data["gt_left"], data["gt_right"], data["box_left"],
+                                            data["box_right"])], 1)
+    return t
 
 
 def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, batch: int = 128, lr: float = 2e-3,
@@ -76,14 +103,14 @@ def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, ba
     import torch
     import torch.nn.functional as F
 
-    from sc_ros.model.refiner import DimsRefiner, encode, mirror, to_float
+    from sc_ros.model.refiner import DimsRefiner, mirror, mirror_output, to_float
 
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     model = DimsRefiner(cfg)
     crops = torch.from_numpy(data["crops"])
     scal = torch.from_numpy(data["scalars"])
-    target = torch.from_numpy(encode(data["gt"], data["net"]))
+    target = torch.from_numpy(targets(data, cfg))
     opt = torch.optim.AdamW(model.parameters(), lr=lr / 2, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     model.train()
@@ -94,6 +121,7 @@ def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, ba
         flip = torch.rand(batch, generator=gen) < 0.5
         if flip.any():
             x[flip], s[flip] = mirror(x[flip], s[flip])
+            y[flip] = mirror_output(y[flip])
         gain = 1 + 0.2 * (torch.rand(batch, 1, 1, 1, generator=gen) - 0.5)
         bias = 0.2 * (torch.rand(batch, 1, 1, 1, generator=gen) - 0.5)
         loss = F.smooth_l1_loss(model(x * gain + bias, s), y, beta=0.05)
@@ -113,6 +141,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val", default=None, help="folder to report the dims' errors on (every image)")
     p.add_argument("--out", required=True, help="output checkpoint (the input plus the refiner)")
     p.add_argument("--apply", default="h", help="comma list of the dims the detector replaces (h,w,l)")
+    p.add_argument("--boxes", action="store_true", help="also learn and apply box-edge corrections")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
@@ -136,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     src = Path(args.checkpoint or default_model_path())
     try:
-        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()]})
+        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()],
+                                       "boxes": args.boxes})
         det = StereoDetector(src, dims_refiner=False)
         t0 = time.perf_counter()
         data = collect(det, args.data, args.split, args.limit, args.match_iou, log)
@@ -149,13 +179,21 @@ def run(args: argparse.Namespace) -> int:
                   "train_seconds": round(wall, 1), "detector": src.name}
         if args.val:
             v = collect(det, args.val, None, None, args.match_iou, log)
-            from sc_ros.model.refiner import decode
+            from sc_ros.model.refiner import decode, decode_boxes
 
+            corr = predict(model, v["crops"], v["scalars"])
             full = RefinerConfig(apply=DIM_NAMES, width=cfg.width)
-            err = dim_errors(v["net"], decode(v["net"], predict(model, v["crops"], v["scalars"]), full), v["gt"])
+            err = median_errors(v["net"], decode(v["net"], corr[:, :3], full), v["gt"], DIM_NAMES)
             record["val"] = {"data": str(args.val), "examples": int(len(v["crops"])), "median_abs_error_m": err}
             for n, (a, b) in err.items():
                 log(f"val {n}: median |error| {a:.3f} -> {b:.3f} m{'' if n in cfg.apply else ' (not applied)'}")
+            if cfg.boxes:
+                bl, br = decode_boxes(v["box_left"], v["box_right"], corr[:, 3:])
+                e = median_errors(_edges(v["box_left"], v["box_right"]), _edges(bl, br),
+                                  _edges(v["gt_left"], v["gt_right"]), BOX_EDGES)
+                record["val"]["median_abs_box_error_px"] = e
+                log("val box edges, median |error| px: "
+                    + ", ".join(f"{n} {a:.2f} -> {b:.2f}" for n, (a, b) in e.items()))
     except (CheckpointError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -167,5 +205,6 @@ def run(args: argparse.Namespace) -> int:
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     torch.save(ckpt, tmp)
     os.replace(tmp, out)
-    log(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB; refiner applies {', '.join(cfg.apply)})")
+    log(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB; refiner applies {', '.join(cfg.apply)}"
+        f"{' and box edges' if cfg.boxes else ''})")
     return 0

@@ -19,6 +19,39 @@ def test_encode_decode_round_trip():
     np.testing.assert_array_equal(only_h[:, 1:], net[:, 1:])
 
 
+def test_box_encode_decode_round_trip_and_mirror():
+    rng = np.random.default_rng(2)
+    bl = np.sort(rng.uniform(0, 1000, (10, 2)), 1)[:, [0, 0, 1, 1]] * [1, 0.3, 1, 0.3] + [0, 0, 0, 60]
+    br = bl - np.array([20.0, 0.0, 18.0, 0.0])
+    gl = bl + rng.normal(0, 2, (10, 4))
+    gr = br + rng.normal(0, 2, (10, 4))
+    gr[:, [1, 3]] = gl[:, [1, 3]]  # right boxes share the left rows
+    left, right = R.decode_boxes(bl, br, R.encode_boxes(gl, gr, bl, br))
+    np.testing.assert_allclose(left, gl, atol=1e-3)
+    np.testing.assert_allclose(right, gr, atol=1e-3)
+    # mirror_output: an involution that leaves the dims and rows and trades the columns
+    out = rng.normal(size=(10, 9)).astype(np.float32)
+    m = R.mirror_output(out)
+    np.testing.assert_array_equal(R.mirror_output(m), out)
+    np.testing.assert_array_equal(m[:, [0, 1, 2, 4, 6]], out[:, [0, 1, 2, 4, 6]])
+    np.testing.assert_array_equal(m[:, [3, 5, 7, 8]], -out[:, [8, 7, 5, 3]])
+    assert R.mirror_output(out[:, :3]) is not None and R.mirror_output(out[:, :3]).shape == (10, 3)
+
+
+def test_mirror_output_matches_the_mirrored_pair_targets():
+    """The box target of the mirrored, swapped pair is mirror_output of the original's."""
+    W = 1242.0
+    mir = lambda b: np.stack([W - b[:, 2], b[:, 1], W - b[:, 0], b[:, 3]], 1)  # noqa: E731 - pixel edges
+    bl = np.array([[400.0, 150.0, 520.0, 210.0]])
+    br = np.array([[380.0, 150.0, 497.0, 210.0]])
+    gl, gr = bl + [[1.5, -0.5, 2.0, 1.0]], br + [[-1.0, -0.5, 3.0, 1.0]]
+    t = R.encode_boxes(gl, gr, bl, br)
+    tm = R.encode_boxes(mir(gr), mir(gl), mir(br), mir(bl))
+    full = np.concatenate([np.zeros((1, 3), np.float32), t], 1)
+    np.testing.assert_allclose(R.mirror_output(np.concatenate([np.zeros((1, 3), np.float32), tm], 1)), full,
+                               atol=1e-6)
+
+
 def test_config_rejects_unknown_dimensions():
     with pytest.raises(ValueError, match="unknown dimension"):
         R.RefinerConfig.from_dict({"apply": ["h", "depth"]})
@@ -93,10 +126,16 @@ def test_an_untrained_refiner_leaves_the_dims():
     img = np.full((375, 1242, 3), 90, np.uint8)
     bl = np.array([[500.0, 150.0, 600.0, 200.0], [100.0, 160.0, 180.0, 210.0]])
     dims = np.array([[1.5, 1.6, 3.9], [1.4, 1.7, 4.1]])
-    out = R.refine_dims(model, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    out, ol, orr = R.refine(model, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
     np.testing.assert_allclose(out, dims)
-    assert R.refine_dims(model, img, img, 720.0, 720.0, 0.54, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0),
-                         np.zeros((0, 3))).shape == (0, 3)
+    np.testing.assert_allclose(ol, bl)
+    boxes = R.DimsRefiner(R.RefinerConfig(boxes=True))
+    out, ol, orr = R.refine(boxes, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    np.testing.assert_allclose(ol, bl)
+    np.testing.assert_allclose(orr, bl - [15, 0, 15, 0])
+    empty = R.refine(model, img, img, 720.0, 720.0, 0.54, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0),
+                     np.zeros((0, 3)))
+    assert [e.shape for e in empty] == [(0, 3), (0, 4), (0, 4)]
 
 
 def test_training_fits_a_correction_the_crops_show():
@@ -137,13 +176,13 @@ def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tm
 
     out = tmp_path / "with_refiner.pt"
     rc = main(["train-refiner", "--data", str(tiny_folder), "--val", str(tiny_folder), "--out", str(out),
-               "--steps", "5", "--batch-size", "8", "--apply", "h,w"])
+               "--steps", "5", "--batch-size", "8", "--apply", "h,w", "--boxes"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "training examples" in text and "val h: median |error|" in text
+    assert "training examples" in text and "val h: median |error|" in text and "val box edges" in text
     _, meta = load_model(out)
     ref = meta["dims_refiner"]
-    assert isinstance(ref, R.DimsRefiner) and ref.cfg.apply == ("h", "w")
+    assert isinstance(ref, R.DimsRefiner) and ref.cfg.apply == ("h", "w") and ref.cfg.boxes
     trained = torch.load(out, weights_only=False)["dims_refiner"]["trained"]
     assert trained["steps"] == 5 and trained["examples"] > 0 and "val" in trained
     # the release keeps the refiner
@@ -154,17 +193,21 @@ def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tm
     det = StereoDetector(out, precision="fp32", dense_alignment="none")
     d, bl, br = det.network_detections(s.left, s.right, s.camera)
     assert len(d.scores) > 0
-    refined = R.refine_dims(det.refiner, s.left, s.right, s.camera.fx, s.camera.fy, s.camera.baseline, bl, br,
-                            d.alpha, d.dims)
+    refined, rl, rr = R.refine(det.refiner, s.left, s.right, s.camera.fx, s.camera.fy, s.camera.baseline, bl, br,
+                               d.alpha, d.dims)
     np.testing.assert_array_equal(refined[:, 2], d.dims[:, 2])
     assert np.abs(refined[:, :2] - d.dims[:, :2]).max() > 0
+    assert np.abs(rl - bl).max() > 0
+    np.testing.assert_array_equal(rr[:, [1, 3]], rl[:, [1, 3]])
     on = det.detect(s.left, s.right, s.camera)
     det.set_options(dims_refiner=False)
     off = det.detect(s.left, s.right, s.camera)
     plain = StereoDetector(default_model_path(), precision="fp32", dense_alignment="none", dims_refiner=False)
     base = plain.detect(s.left, s.right, s.camera)
     assert [o.dims.tolist() for o in off] == [o.dims.tolist() for o in base]
+    assert [o.box_left.tolist() for o in off] == [o.box_left.tolist() for o in base]
     assert any(not np.allclose(a.dims, b.dims) for a, b in zip(on, off))
+    assert any(not np.allclose(a.box_left, b.box_left) for a, b in zip(on, off))
     assert "dims_refiner" in det.last_timing
     with pytest.raises(ValueError, match="dims_refiner must be"):
         det.set_options(dims_refiner="yes")

@@ -13,6 +13,10 @@ network's value.
 
 Encoding (``encode`` / ``decode``, side by side; round-trip tested): target = GT dims -
 network dims (metres, h, w, l); decoded dims = network dims + correction x apply mask.
+With ``boxes`` on, six more outputs correct the detected box edges (left x1, y1, x2, y2,
+right x1, x2; the right box keeps the left box's rows, as the decode does), each as
+(GT edge - detected edge) / the box's own width (columns) or height (rows): a second-stage
+box regression at full resolution (``encode_boxes`` / ``decode_boxes``).
 
 Crops: ``CROP_H`` x ``CROP_W`` pixels, the box widened by ``MARGIN_X`` of its width on each
 side and ``MARGIN_Y`` of its height above and below (so the object's true ends are inside
@@ -22,7 +26,9 @@ crop channels 0-2, right crop channels 3-5, RGB uint8.
 Mirror symmetry (augmentation and the averaged second pass at inference): mirroring the
 stereo pair left-right and swapping the images is another valid stereo pair; its crops are
 the swapped, mirrored crops, the observation angle becomes pi - alpha (cos alpha changes
-sign, sin alpha stays) and the dims do not change.
+sign, sin alpha stays) and the dims do not change; the box corrections trade places (the
+mirrored left box is the mirrored right box) with the column ones negated
+(``mirror_output``), which per-box normalisation makes exact.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ MARGIN_X, MARGIN_Y = 0.25, 0.15
 DEPTH_SCALE = 40.0  # metres; scales the depth input to about 1
 N_SCALARS = 8       # box width, box height (m), sin, cos alpha, depth / DEPTH_SCALE, h, w, l
 DIM_NAMES = ("h", "w", "l")
+N_BOX = 6           # left x1, y1, x2, y2, right x1, x2
 
 
 @dataclass(frozen=True)
@@ -47,6 +54,7 @@ class RefinerConfig:
 
     apply: tuple[str, ...] = ("h",)   # dims the detector replaces with the refined ones
     width: int = 32                   # channels of the first stage (x1, x1.5, x2, x3)
+    boxes: bool = False               # also predict (and apply) box-edge corrections
 
     def to_dict(self) -> dict:
         return {**asdict(self), "apply": list(self.apply)}
@@ -57,14 +65,19 @@ class RefinerConfig:
         bad = [a for a in apply if a not in DIM_NAMES]
         if bad:
             raise ValueError(f"refiner apply: unknown dimension(s) {bad} (choose from {DIM_NAMES})")
-        return cls(apply=apply, width=int(d.get("width", 32)))
+        return cls(apply=apply, width=int(d.get("width", 32)), boxes=bool(d.get("boxes", False)))
+
+    @property
+    def n_out(self) -> int:
+        return 3 + (N_BOX if self.boxes else 0)
 
     def mask(self) -> np.ndarray:
         return np.array([n in self.apply for n in DIM_NAMES], np.float64)
 
 
 class DimsRefiner(nn.Module):
-    """(crops (N, 6, CROP_H, CROP_W) float in [-1, 1], scalars (N, N_SCALARS)) -> (N, 3) metres."""
+    """(crops (N, 6, CROP_H, CROP_W) float in [-1, 1], scalars (N, N_SCALARS)) -> (N, n_out):
+    dims corrections (m), then the box corrections (fractions of the box size) if configured."""
 
     def __init__(self, cfg: RefinerConfig | None = None):
         super().__init__()
@@ -78,7 +91,7 @@ class DimsRefiner(nn.Module):
         self.conv = nn.Sequential(*layers)
         # Flattened, not pooled: where the object's ends lie in the crop is the information.
         self.fc = nn.Sequential(nn.Linear(chans[-1] * (CROP_H // 16) * (CROP_W // 16) + N_SCALARS, 256),
-                                nn.ReLU(inplace=True), nn.Linear(256, 3))
+                                nn.ReLU(inplace=True), nn.Linear(256, self.cfg.n_out))
         # Zero output at start: an untrained refiner leaves the network's dims unchanged.
         nn.init.zeros_(self.fc[-1].weight)
         nn.init.zeros_(self.fc[-1].bias)
@@ -136,6 +149,16 @@ def mirror(crops: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, to
     return m, s
 
 
+def mirror_output(out: torch.Tensor | np.ndarray):
+    """Outputs of the mirrored pair -> outputs of the original (an involution; module doc)."""
+    if out.shape[1] == 3:
+        return out
+    m = out.clone() if isinstance(out, torch.Tensor) else out.copy()
+    m[:, 3], m[:, 5] = -out[:, 8], -out[:, 7]     # left x1, x2 <- mirrored right x2, x1
+    m[:, 7], m[:, 8] = -out[:, 5], -out[:, 3]     # right x1, x2 <- mirrored left x2, x1
+    return m
+
+
 # ---- encode / decode ------------------------------------------------------------------------
 def encode(gt_dims: np.ndarray, net_dims: np.ndarray) -> np.ndarray:
     """Training target: GT dims - network dims (N, 3) metres."""
@@ -147,22 +170,57 @@ def decode(net_dims: np.ndarray, correction: np.ndarray, cfg: RefinerConfig) -> 
     return np.asarray(net_dims, np.float64) + np.asarray(correction, np.float64) * cfg.mask()
 
 
+def _box_sizes(box_left: np.ndarray, box_right: np.ndarray) -> np.ndarray:
+    """Normalisers (N, 6) of the box corrections: each box's width (columns) or height (rows), >= 2 px."""
+    wl = np.maximum(box_left[:, 2] - box_left[:, 0], 2.0)
+    hl = np.maximum(box_left[:, 3] - box_left[:, 1], 2.0)
+    wr = np.maximum(box_right[:, 2] - box_right[:, 0], 2.0)
+    return np.stack([wl, hl, wl, hl, wr, wr], 1)
+
+
+def encode_boxes(gt_left: np.ndarray, gt_right: np.ndarray, box_left: np.ndarray,
+                 box_right: np.ndarray) -> np.ndarray:
+    """Box target (N, 6): (GT edge - detected edge) / box size; boxes (N, 4) px."""
+    bl, br = np.asarray(box_left, np.float64), np.asarray(box_right, np.float64)
+    det = np.concatenate([bl, br[:, [0, 2]]], 1)
+    gt = np.concatenate([np.asarray(gt_left, np.float64), np.asarray(gt_right, np.float64)[:, [0, 2]]], 1)
+    return ((gt - det) / _box_sizes(bl, br)).astype(np.float32)
+
+
+def decode_boxes(box_left: np.ndarray, box_right: np.ndarray, correction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Refined (left, right) boxes; the right box takes the refined left rows."""
+    bl, br = np.asarray(box_left, np.float64), np.asarray(box_right, np.float64)
+    e = np.concatenate([bl, br[:, [0, 2]]], 1) + np.asarray(correction, np.float64) * _box_sizes(bl, br)
+    left = e[:, :4]
+    right = np.stack([e[:, 4], e[:, 1], e[:, 5], e[:, 3]], 1)
+    return left, right
+
+
 @torch.no_grad()
 def predict(model: DimsRefiner, crops: np.ndarray, scalars: np.ndarray, batch: int = 256) -> np.ndarray:
-    """Correction (N, 3) m: the mean of the direct and the mirrored pass."""
+    """Corrections (N, n_out): the mean of the direct and the mirrored pass."""
     model.eval()
     out = []
     for i in range(0, len(crops), batch):
         c = to_float(torch.from_numpy(crops[i:i + batch]))
         s = torch.from_numpy(scalars[i:i + batch])
-        out.append(((model(c, s) + model(*mirror(c, s))) / 2).numpy())
-    return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
+        out.append(((model(c, s) + mirror_output(model(*mirror(c, s)))) / 2).numpy())
+    return np.concatenate(out) if out else np.zeros((0, model.cfg.n_out), np.float32)
 
 
-def refine_dims(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
-                box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """The detector's stage: refined (N, 3) dims for N detections (arguments as :func:`inputs`)."""
+def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
+           box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
+           dims: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The detector's stage: refined (dims (N, 3) m, box_left, box_right (N, 4) px) of N
+    detections (arguments as :func:`inputs`); boxes unchanged unless ``cfg.boxes``. The
+    refined boxes are not clipped: the caller clips them to its image."""
+    box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
+    box_right = np.asarray(box_right, np.float64).reshape(-1, 4)
     if len(box_left) == 0:
-        return np.asarray(dims, np.float64).reshape(0, 3)
+        return np.asarray(dims, np.float64).reshape(0, 3), box_left, box_right
     crops, scal = inputs(left, right, fx, fy, baseline, box_left, box_right, alpha, dims)
-    return decode(dims, predict(model, crops, scal), model.cfg)
+    corr = predict(model, crops, scal)
+    out_dims = decode(dims, corr[:, :3], model.cfg)
+    if model.cfg.boxes:
+        box_left, box_right = decode_boxes(box_left, box_right, corr[:, 3:])
+    return out_dims, box_left, box_right
