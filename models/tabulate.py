@@ -34,14 +34,16 @@ def main(out: str) -> None:
 
 
 def _strategies(runs: dict) -> None:
-    print("| keypoints | alignment | orientation | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 | AP_3D@0.5 Mod R40 "
-          "| AP_2D Mod R40 |")
-    print("|---|---|---|---|---|---|---|")
+    print("| keypoints | alignment | orientation | refiner | AP_3D@0.7 Mod R40 | AP_BEV@0.7 Mod R40 "
+          "| AP_3D@0.5 Mod R40 | AP_2D Mod R40 |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, r in runs.items():
         kp, rest = name[3:].split("_align-")
         al, orient = rest.split("_orient-")
+        orient, _, refiner = orient.partition("_refiner-")
         c, lo = r["official"]["Car"], r["loose"]["Car"]
-        print(f"| {kp} | {al} | {orient} | {c['3d']['R40']['moderate']:.2f} | {c['bev']['R40']['moderate']:.2f} | "
+        print(f"| {kp} | {al} | {orient} | {refiner or 'on'} | {c['3d']['R40']['moderate']:.2f} | "
+              f"{c['bev']['R40']['moderate']:.2f} | "
               f"{lo['3d']['R40']['moderate']:.2f} | {c['bbox']['R40']['moderate']:.2f} |")
 
 

@@ -32,10 +32,10 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
             log=None) -> dict[str, np.ndarray]:
     """Examples of one KITTI-layout folder: crops (N, 6, h, w) uint8, scalars, net / GT dims,
     detected / GT boxes (left (N, 4), right (N, 4), px)."""
+    from sc_ros.data.crops import inputs
     from sc_ros.data.kitti import KittiObjectDataset
     from sc_ros.eval.loader import gt_right_boxes
     from sc_ros.geometry.iou import iou_2d
-    from sc_ros.model.refiner import inputs
 
     ds = KittiObjectDataset(root, split=split, classes=None)
     n_img = min(limit, len(ds)) if limit else len(ds)

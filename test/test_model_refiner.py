@@ -1,9 +1,11 @@
-"""Dimension refiner: crops, inputs, encode/decode, mirror, training CLI and the detector stage."""
+"""The refiner (sc_ros.model.refiner) and its crops (sc_ros.data.crops): encode/decode, mirror,
+training CLI and the detector stage."""
 
 import numpy as np
 import pytest
 import torch
 
+from sc_ros.data import crops as C
 from sc_ros.model import refiner as R
 from sc_ros.model.checkpoint import load_model, save_release
 
@@ -62,16 +64,16 @@ def test_crop_puts_the_box_inside_its_margins():
     img = np.zeros((375, 1242, 3), np.uint8)
     x1, y1, x2, y2 = 400, 150, 700, 250  # pixel columns 400..699, rows 150..249 white
     img[y1:y2, x1:x2] = 255
-    c = R.crop(img, np.array([x1, y1, x2, y2], float))
-    assert c.shape == (R.CROP_H, R.CROP_W, 3)
-    cols = np.where(c[R.CROP_H // 2, :, 0] > 127)[0]
-    rows = np.where(c[:, R.CROP_W // 2, 0] > 127)[0]
-    fx = R.MARGIN_X / (1 + 2 * R.MARGIN_X)
-    fy = R.MARGIN_Y / (1 + 2 * R.MARGIN_Y)
-    assert abs(cols[0] - fx * R.CROP_W) <= 1 and abs(cols[-1] + 1 - (1 - fx) * R.CROP_W) <= 1
-    assert abs(rows[0] - fy * R.CROP_H) <= 1 and abs(rows[-1] + 1 - (1 - fy) * R.CROP_H) <= 1
+    c = C.crop(img, np.array([x1, y1, x2, y2], float))
+    assert c.shape == (C.CROP_H, C.CROP_W, 3)
+    cols = np.where(c[C.CROP_H // 2, :, 0] > 127)[0]
+    rows = np.where(c[:, C.CROP_W // 2, 0] > 127)[0]
+    fx = C.MARGIN_X / (1 + 2 * C.MARGIN_X)
+    fy = C.MARGIN_Y / (1 + 2 * C.MARGIN_Y)
+    assert abs(cols[0] - fx * C.CROP_W) <= 1 and abs(cols[-1] + 1 - (1 - fx) * C.CROP_W) <= 1
+    assert abs(rows[0] - fy * C.CROP_H) <= 1 and abs(rows[-1] + 1 - (1 - fy) * C.CROP_H) <= 1
     # a box half outside the image: the outside is black, not an error
-    edge = R.crop(img, np.array([-100, 150, 100, 250], float))
+    edge = C.crop(img, np.array([-100, 150, 100, 250], float))
     assert edge[:, :10].max() == 0
 
 
@@ -80,15 +82,15 @@ def test_inputs_give_the_metric_box_size_at_the_disparity_depth():
     bl = np.array([[500.0, 150.0, 600.0, 200.0]])
     br = bl - np.array([20.0, 0.0, 20.0, 0.0])          # disparity 20 px
     fx, fy, b = 720.0, 720.0, 0.54                      # z = 720 * 0.54 / 20 = 19.44 m
-    crops, s = R.inputs(img, img, fx, fy, b, bl, br, np.array([0.3]), np.array([[1.5, 1.6, 3.9]]))
-    assert crops.shape == (1, 6, R.CROP_H, R.CROP_W) and crops.dtype == np.uint8
+    crops, s = C.inputs(img, img, fx, fy, b, bl, br, np.array([0.3]), np.array([[1.5, 1.6, 3.9]]))
+    assert crops.shape == (1, 6, C.CROP_H, C.CROP_W) and crops.dtype == np.uint8
     np.testing.assert_allclose(s[0], [100 * 19.44 / 720, 50 * 19.44 / 720, np.sin(0.3), np.cos(0.3),
-                                      19.44 / R.DEPTH_SCALE, 1.5, 1.6, 3.9], rtol=1e-5)
+                                      19.44 / C.DEPTH_SCALE, 1.5, 1.6, 3.9], rtol=1e-5)
 
 
 def test_mirror_swaps_flips_and_negates_cos_alpha():
     x = torch.arange(2 * 6 * 4 * 8, dtype=torch.float32).reshape(2, 6, 4, 8)
-    s = torch.randn(2, R.N_SCALARS)
+    s = torch.randn(2, C.N_SCALARS)
     mx, ms = R.mirror(x, s)
     torch.testing.assert_close(mx[:, :3], x[:, 3:].flip(3))
     torch.testing.assert_close(mx[:, 3:], x[:, :3].flip(3))
@@ -107,8 +109,8 @@ def test_mirrored_pair_crops_are_the_mirrored_crops():
     W = 320
     bl, br = np.array([[100.0, 30.0, 180.0, 90.0]]), np.array([[90.0, 30.0, 170.0, 90.0]])
     mir = lambda b: np.stack([W - b[:, 2], b[:, 1], W - b[:, 0], b[:, 3]], 1)  # noqa: E731 - pixel edges
-    c, s = R.inputs(left, right, 300.0, 300.0, 0.5, bl, br, np.array([0.4]), np.array([[1.5, 1.6, 3.9]]))
-    cm, sm = R.inputs(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]), 300.0, 300.0, 0.5,
+    c, s = C.inputs(left, right, 300.0, 300.0, 0.5, bl, br, np.array([0.4]), np.array([[1.5, 1.6, 3.9]]))
+    cm, sm = C.inputs(np.ascontiguousarray(right[:, ::-1]), np.ascontiguousarray(left[:, ::-1]), 300.0, 300.0, 0.5,
                       mir(br), mir(bl), np.array([np.pi - 0.4]), np.array([[1.5, 1.6, 3.9]]))
     ex, es = R.mirror(torch.from_numpy(c).float(), torch.from_numpy(s))
     assert np.abs(ex.numpy() - cm.astype(np.float32)).mean() < 1.0
@@ -143,11 +145,11 @@ def test_training_fits_a_correction_the_crops_show():
     g = torch.Generator().manual_seed(0)
     n = 256
     level = torch.randint(0, 255, (n,), generator=g)
-    crops = level.view(n, 1, 1, 1).expand(n, 6, R.CROP_H, R.CROP_W).to(torch.uint8).numpy().copy()
+    crops = level.view(n, 1, 1, 1).expand(n, 6, C.CROP_H, C.CROP_W).to(torch.uint8).numpy().copy()
     net = np.tile([1.5, 1.6, 3.9], (n, 1)).astype(np.float32)
     gt = net.copy()
     gt[:, 0] += (level.numpy() / 255.0 - 0.5) * 0.4
-    data = {"crops": crops, "scalars": np.zeros((n, R.N_SCALARS), np.float32), "net": net, "gt": gt}
+    data = {"crops": crops, "scalars": np.zeros((n, C.N_SCALARS), np.float32), "net": net, "gt": gt}
     from sc_ros.train_refiner import train
 
     model = train(data, R.RefinerConfig(apply=("h",), width=8), steps=150, batch=64, lr=3e-3, seed=0)
