@@ -43,6 +43,8 @@ def inputs(left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: 
     box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
     box_right = np.asarray(box_right, np.float64).reshape(-1, 4)
     n = len(box_left)
+    # one copy of a strided view (a bgr8 message seen as RGB), not one per crop inside cv2
+    left, right = np.ascontiguousarray(left), np.ascontiguousarray(right)
     crops = np.zeros((n, 6, CROP_H, CROP_W), np.uint8)
     for i in range(n):
         crops[i, :3] = crop(left, box_left[i]).transpose(2, 0, 1)
