@@ -18,7 +18,6 @@ refiner on another folder's matched detections; the numbers are stored under
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -154,7 +153,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from sc_ros.model.checkpoint import CheckpointError
+    from sc_ros.model.checkpoint import CheckpointError, write_checkpoint
     from sc_ros.model.refiner import predict
     from sc_ros.pipeline import StereoDetector, default_model_path
 
@@ -200,11 +199,7 @@ def run(args: argparse.Namespace) -> int:
     ckpt = torch.load(src, map_location="cpu", weights_only=False)
     ckpt["dims_refiner"] = {"config": cfg.to_dict(), "trained": record,
                             "state": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, out)
+    out = write_checkpoint(args.out, ckpt)
     log(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB; refiner applies {', '.join(cfg.apply)}"
         f"{' and box edges' if cfg.boxes else ''})")
     return 0

@@ -105,6 +105,13 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, cfg: ModelC
     }
     if extra:
         ckpt.update(extra)
+    return write_checkpoint(path, ckpt)
+
+
+def write_checkpoint(path: str | os.PathLike, ckpt: dict) -> Path:
+    """``torch.save`` of a checkpoint dict to a temporary name, then renamed: never half-written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     torch.save(ckpt, tmp)
     os.replace(tmp, path)
@@ -208,9 +215,4 @@ def save_release(src: str | os.PathLike, dst: str | os.PathLike, min_numel: int 
                                "train_config", "revision", "dims_refiner") if k in ck}
     keep["model_int8"] = pack_int8_state(ck["model"], min_numel)
     keep["released_from"] = Path(src).name
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + f".tmp{os.getpid()}")
-    torch.save(keep, tmp)
-    os.replace(tmp, dst)
-    return dst
+    return write_checkpoint(dst, keep)
