@@ -158,7 +158,14 @@ class StereoDetector:
         self.predictor = Predictor(model, cfg, precision=precision, device=device)
         self.refiner = meta.get("dims_refiner")
         if self.refiner is not None:
-            self.refiner.to(device)
+            import torch
+
+            from sc_ros.model.infer import fold_batchnorm
+
+            # run like the network: its device and plan (bf16 + channels_last where the CPU has AMX)
+            plan = self.predictor.plan
+            fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
+            self.refiner = fold_batchnorm(self.refiner.to(plan.device)).to(memory_format=fmt)
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
@@ -259,7 +266,8 @@ class StereoDetector:
         if self.refiner is not None and self.options["dims_refiner"]:
             from sc_ros.model.refiner import refine
 
-            dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims)
+            dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims,
+                                  plan=self.predictor.plan)
             bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)

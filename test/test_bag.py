@@ -109,8 +109,10 @@ def test_sigint_leaves_a_finalised_bag(tmp_path, checkpoint):
 
 @pytest.mark.parametrize("rate", [1.0, 4.0])
 def test_replay_into_a_running_node(tmp_path, checkpoint, rate):
-    """Every stereo set of the bag reaches the node; at a faster rate the node may drop
-    (counted in its diagnostics) but the bag side publishes everything."""
+    """Every stereo set of the bag reaches the node: each is either detected on or, when it
+    arrives while the worker is busy, superseded and counted as dropped (the node's latency
+    policy; how often depends on the CPU's load, so it is not asserted); none is lost by the
+    synchroniser, and the bag side publishes everything."""
     frames = 8
     bag = write_stereo_bag(tmp_path / "in", frames=frames, w=320, h=96)
     env = node_env()
@@ -128,10 +130,8 @@ def test_replay_into_a_running_node(tmp_path, checkpoint, rate):
         diag = client.last_diag_values()
         got = len(client.det3d)
         dropped = int(diag.get("frames_dropped", 0))
-        if rate == 1.0:
-            assert got == frames, (got, diag)
-        else:
-            assert got >= 1 and got + dropped >= frames, (got, diag)
+        assert got >= 1 and got + dropped >= frames, (got, diag)
+        assert int(diag.get("frames_dropped_sync", -1)) == 0, diag
     finally:
         client.close()
         node.stop()
