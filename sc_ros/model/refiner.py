@@ -1,12 +1,13 @@
-"""Dimension refiner: a small second-stage CNN that corrects the network's box dimensions
-from stereo crops around each detection (not in the paper; models/README.md).
+"""The refiner: a small second-stage CNN that corrects the network's box edges and box
+dimensions from stereo crops around each detection (not in the paper; models/README.md).
 
 Why: the one-stage head regresses (h, w, l) from the features of the centre cell only, and
 on CPU-sized training it stays close to the class prior (error analysis in models/README.md).
 The refiner looks at the whole object instead: left and right image crops around the
 detected left / right boxes, at the camera image's full resolution, plus the box's metric
 size at the depth its disparity gives, the observation angle and the network's dims. It
-predicts a correction of the network's dims; which of h, w, l the detector applies is a
+predicts corrections of the network's dims (and, with ``boxes``, of its box edges, whose
+errors of 2-2.5 px limited the solve); which of h, w, l the detector applies is a
 property of the trained refiner (``apply``), chosen on a tuning set, because a dimension
 the crops do not determine (the length of a car seen from behind) is better left at the
 network's value.
