@@ -42,10 +42,10 @@ Stages (timed in ``last_timing``, milliseconds):
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``.
 
-Between decode and the solve, a checkpoint that carries a dimension refiner
-(:mod:`sc_ros.model.refiner`, not in the paper) corrects the dims it was trained to correct
-from full-resolution stereo crops of each detection (``dims_refiner`` option, on by default;
-timed as ``dims_refiner``). The solve and the alignment then use the refined dims.
+Between decode and the solve, a checkpoint that carries a refiner (:mod:`sc_ros.model.refiner`,
+not in the paper) corrects the box edges and the dims it was trained to correct from
+full-resolution stereo crops of each detection (``dims_refiner`` option, on by default; timed
+as ``dims_refiner``). The solve and the alignment then use the refined boxes and dims.
 """
 
 from __future__ import annotations
@@ -209,11 +209,7 @@ class StereoDetector:
         t1 = time.perf_counter()
         out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
         t2 = time.perf_counter()
-        from sc_ros.model.decode import decode
-
-        dets = decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
-                      vertex_threshold=float(self.options["keypoint_threshold"]),
-                      k=int(self.options["max_detections"]))
+        dets = self._decode(out)
         t3 = time.perf_counter()
         results, timing = [], {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0}
         for d, p, left, right, cam in zip(dets, pre, lefts, rights, cameras):
@@ -232,14 +228,9 @@ class StereoDetector:
         """The decoded network output of one pair before any geometry: ``(d, box_left,
         box_right)`` with ``d`` the raw :class:`Detections2D3D` (network-input pixels) and the
         boxes in camera pixels, clipped to the image (what the later stages use)."""
-        from sc_ros.model.decode import decode
-
         _check_pair(left, right, camera)
         p = self.preprocess(left, right)
-        out = self.predictor.forward(self._tensor([p.left]), self._tensor([p.right]))
-        d = decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
-                   vertex_threshold=float(self.options["keypoint_threshold"]),
-                   k=int(self.options["max_detections"]))[0]
+        d = self._decode(self.predictor.forward(self._tensor([p.left]), self._tensor([p.right])))[0]
         return (d, *_camera_boxes(d, p.scale, camera))
 
     def preprocess(self, left: np.ndarray, right: np.ndarray) -> Preprocessed:
@@ -250,6 +241,14 @@ class StereoDetector:
         return Preprocessed(lp, rp, s)
 
     # ---- internals ---------------------------------------------------------------------------
+    def _decode(self, out):
+        """Head maps -> per-image detections with the current thresholds (stage 3)."""
+        from sc_ros.model.decode import decode
+
+        return decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
+                      vertex_threshold=float(self.options["keypoint_threshold"]),
+                      k=int(self.options["max_detections"]))
+
     def _tensor(self, images):
         from sc_ros.model.network import images_to_tensor
 

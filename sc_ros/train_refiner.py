@@ -81,10 +81,6 @@ def median_errors(before: np.ndarray, after: np.ndarray, gt: np.ndarray, names) 
 BOX_EDGES = ("left x1", "left y1", "left x2", "left y2", "right x1", "right x2")
 
 
-def _edges(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    return np.concatenate([left, right[:, [0, 2]]], 1)
-
-
 def targets(data: dict[str, np.ndarray], cfg: RefinerConfig) -> np.ndarray:
     """Training targets (N, cfg.n_out) of :func:`collect` output."""
     from sc_ros.model.refiner import encode, encode_boxes
@@ -178,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
                   "train_seconds": round(wall, 1), "detector": src.name}
         if args.val:
             v = collect(det, args.val, None, None, args.match_iou, log)
-            from sc_ros.model.refiner import decode, decode_boxes
+            from sc_ros.model.refiner import box_edges, decode, decode_boxes
 
             corr = predict(model, v["crops"], v["scalars"])
             full = RefinerConfig(apply=DIM_NAMES, width=cfg.width)
@@ -188,8 +184,8 @@ def run(args: argparse.Namespace) -> int:
                 log(f"val {n}: median |error| {a:.3f} -> {b:.3f} m{'' if n in cfg.apply else ' (not applied)'}")
             if cfg.boxes:
                 bl, br = decode_boxes(v["box_left"], v["box_right"], corr[:, 3:])
-                e = median_errors(_edges(v["box_left"], v["box_right"]), _edges(bl, br),
-                                  _edges(v["gt_left"], v["gt_right"]), BOX_EDGES)
+                e = median_errors(box_edges(v["box_left"], v["box_right"]), box_edges(bl, br),
+                                  box_edges(v["gt_left"], v["gt_right"]), BOX_EDGES)
                 record["val"]["median_abs_box_error_px"] = e
                 log("val box edges, median |error| px: "
                     + ", ".join(f"{n} {a:.2f} -> {b:.2f}" for n, (a, b) in e.items()))

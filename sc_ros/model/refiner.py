@@ -138,19 +138,22 @@ def _box_sizes(box_left: np.ndarray, box_right: np.ndarray) -> np.ndarray:
     return np.stack([wl, hl, wl, hl, wr, wr], 1)
 
 
+def box_edges(box_left: np.ndarray, box_right: np.ndarray) -> np.ndarray:
+    """The six corrected edges (N, 6) px in output order: left x1, y1, x2, y2, right x1, x2."""
+    return np.concatenate([np.asarray(box_left, np.float64), np.asarray(box_right, np.float64)[:, [0, 2]]], 1)
+
+
 def encode_boxes(gt_left: np.ndarray, gt_right: np.ndarray, box_left: np.ndarray,
                  box_right: np.ndarray) -> np.ndarray:
     """Box target (N, 6): (GT edge - detected edge) / box size; boxes (N, 4) px."""
     bl, br = np.asarray(box_left, np.float64), np.asarray(box_right, np.float64)
-    det = np.concatenate([bl, br[:, [0, 2]]], 1)
-    gt = np.concatenate([np.asarray(gt_left, np.float64), np.asarray(gt_right, np.float64)[:, [0, 2]]], 1)
-    return ((gt - det) / _box_sizes(bl, br)).astype(np.float32)
+    return ((box_edges(gt_left, gt_right) - box_edges(bl, br)) / _box_sizes(bl, br)).astype(np.float32)
 
 
 def decode_boxes(box_left: np.ndarray, box_right: np.ndarray, correction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Refined (left, right) boxes; the right box takes the refined left rows."""
     bl, br = np.asarray(box_left, np.float64), np.asarray(box_right, np.float64)
-    e = np.concatenate([bl, br[:, [0, 2]]], 1) + np.asarray(correction, np.float64) * _box_sizes(bl, br)
+    e = box_edges(bl, br) + np.asarray(correction, np.float64) * _box_sizes(bl, br)
     left = e[:, :4]
     right = np.stack([e[:, 4], e[:, 1], e[:, 5], e[:, 3]], 1)
     return left, right
