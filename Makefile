@@ -36,7 +36,7 @@ lint: setup
 	$(VENV)/bin/ruff check .
 
 demo: setup
-	$(PY) -m sc_ros.demo
+	$(PY) -m sc_ros.bag.demo
 
 bench: setup
 	$(PY) -m bench.run

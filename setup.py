@@ -25,8 +25,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "stereo_centernet_node = sc_ros.node:main",
-            "stereo_centernet_lifecycle_node = sc_ros.node:lifecycle_main",
+            "stereo_centernet_node = sc_ros.node.detector_node:main",
+            "stereo_centernet_lifecycle_node = sc_ros.node.detector_node:lifecycle_main",
             "sc-ros = sc_ros.cli:main",
         ],
     },

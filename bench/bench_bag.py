@@ -16,10 +16,11 @@ import torch
 from bench.common import bench_checkpoint, record, write_results
 from msg_adapters import jazzy_typestore
 from msg_adapters.camera_info import stereo_camera_from_infos
-from sc_ros.bag import PRESETS, BagSettings, decode_image, process, stereo_sets
-from sc_ros.bag_io import BagReader
-from sc_ros.demo_bag import make_demo
-from sc_ros.pipeline import StereoDetector
+from sc_ros.bag.demo_recording import make_demo
+from sc_ros.bag.io import BagReader
+from sc_ros.bag.tools import BagSettings, decode_image, process, stereo_sets
+from sc_ros.bag.topics import PRESETS
+from sc_ros.pipeline.detector import StereoDetector
 
 FRAMES = 12
 

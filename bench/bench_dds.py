@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from bench.common import record, write_results
-from sc_ros.ros_env import localhost_env
+from sc_ros.node.ros_env import localhost_env
 
 PEER = str(Path(__file__).resolve().parent.parent / "test" / "dds_peer.py")
 COUNT = 60

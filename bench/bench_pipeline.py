@@ -22,7 +22,7 @@ import torch
 
 from bench.common import bench_checkpoint, record, write_results
 from sc_ros.data.synth import SynthStereoSource
-from sc_ros.pipeline import StereoDetector
+from sc_ros.pipeline.detector import StereoDetector
 
 FRAMES = 8
 STAGES = ("preprocess", "network", "decode", "dims_refiner", "keypoints_solve", "screening", "alignment",

@@ -17,11 +17,11 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("sc_ros.data.synth_cli", "write a synthetic stereo dataset in the KITTI object layout"),
     "eval": ("sc_ros.eval.cli", "KITTI metrics of a result folder against label_2 ground truth"),
-    "train": ("sc_ros.train", "train Stereo CenterNet from a config file"),
-    "train-refiner": ("sc_ros.train_refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
+    "train": ("sc_ros.train.loop", "train Stereo CenterNet from a config file"),
+    "train-refiner": ("sc_ros.train.refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),
-    "detect": ("sc_ros.detect_cli", "run the detector over a KITTI-layout folder"),
-    "bag": ("sc_ros.bag", "rosbag2 / MCAP tools: info, process, replay, make-demo"),
+    "detect": ("sc_ros.pipeline.detect_cli", "run the detector over a KITTI-layout folder"),
+    "bag": ("sc_ros.bag.tools", "rosbag2 / MCAP tools: info, process, replay, make-demo"),
 }
 
 

@@ -8,8 +8,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from node_harness import MARKER  # noqa: E402
 
-from sc_ros.node import StereoCenterNetNode, _spin  # noqa: E402
-from sc_ros.pipeline import StereoDetector  # noqa: E402
+from sc_ros.node.detector_node import StereoCenterNetNode, _spin  # noqa: E402
+from sc_ros.pipeline.detector import StereoDetector  # noqa: E402
 
 
 class FaultInjectingDetector(StereoDetector):

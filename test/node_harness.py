@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sc_ros.ros_env import localhost_env
+from sc_ros.node.ros_env import localhost_env
 
 ROOT = Path(__file__).resolve().parent.parent
 MARKER = (13, 37, 42)  # top-left pixel value that makes the fault-injecting detector raise

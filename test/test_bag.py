@@ -14,9 +14,10 @@ from mcap_ros2.decoder import DecoderFactory
 from node_harness import Client, NodeProcess, make_checkpoint, node_env
 from test_bag_io import write_stereo_bag
 
-from sc_ros.bag import OUT_DET3D, OUT_MARKERS, PRESETS, BagSettings, process
-from sc_ros.bag_io import BagReader
-from sc_ros.pipeline import StereoDetector
+from sc_ros.bag.io import BagReader
+from sc_ros.bag.tools import BagSettings, process
+from sc_ros.bag.topics import OUT_DET3D, OUT_MARKERS, PRESETS
+from sc_ros.pipeline.detector import StereoDetector
 
 SC_ROS = str(Path(sys.executable).parent / "sc-ros")
 

@@ -9,8 +9,9 @@ import pytest
 from msg_adapters import RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import camera_infos_from_stereo
 from msg_adapters.image import array_to_image
-from sc_ros.bag import PRESETS, BagSettings, info, resolve_topics, stereo_sets
-from sc_ros.bag_io import AtomicBagWriter, BagError, BagReader
+from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
+from sc_ros.bag.tools import BagSettings, info, resolve_topics, stereo_sets
+from sc_ros.bag.topics import PRESETS
 from sc_ros.geometry.camera import kitti_like_camera
 
 

@@ -195,7 +195,7 @@ def test_resized_source_reduces_frames_like_the_pipeline():
     """A frame rendered at the full camera size and area-reduced: the images are cv2.resize's,
     the camera is ``scaled`` by the exact factors, the 2D boxes follow the pixel-centre map."""
     from sc_ros.data.synth import SynthStereoSource
-    from sc_ros.pipeline import fit_to_input
+    from sc_ros.pipeline.detector import fit_to_input
 
     full = SynthStereoSource(seed=777, n_frames=2)
     small = augment.ResizedSource(full, 621, 188)
@@ -221,7 +221,7 @@ def test_resized_source_reduces_frames_like_the_pipeline():
 
 def test_training_config_render_from():
     from sc_ros.model.config import ModelConfig
-    from sc_ros.train import ConfigError, build_source
+    from sc_ros.train.loop import ConfigError, build_source
 
     cfg = ModelConfig(input_width=640, input_height=192)
     data = {"source": "synth", "seed": 9, "frames": 2, "val_frames": 1, "render_width": 621, "render_height": 188,

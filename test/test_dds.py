@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sc_ros.ros_env import localhost_env
+from sc_ros.node.ros_env import localhost_env
 
 PEER = str(Path(__file__).resolve().parent / "dds_peer.py")
 UPSTREAM = "RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018"

@@ -150,7 +150,7 @@ def test_training_fits_a_correction_the_crops_show():
     gt = net.copy()
     gt[:, 0] += (level.numpy() / 255.0 - 0.5) * 0.4
     data = {"crops": crops, "scalars": np.zeros((n, C.N_SCALARS), np.float32), "net": net, "gt": gt}
-    from sc_ros.train_refiner import train
+    from sc_ros.train.refiner import train
 
     model = train(data, R.RefinerConfig(apply=("h",), width=8), steps=150, batch=64, lr=3e-3, seed=0)
     pred = R.predict(model, crops, data["scalars"])
@@ -174,7 +174,7 @@ def tiny_folder(tmp_path_factory):
 def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tmp_path, capsys):
     from sc_ros.cli import main
     from sc_ros.data.kitti import KittiObjectDataset
-    from sc_ros.pipeline import StereoDetector, default_model_path
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     out = tmp_path / "with_refiner.pt"
     rc = main(["train-refiner", "--data", str(tiny_folder), "--val", str(tiny_folder), "--out", str(out),

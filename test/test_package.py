@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from sc_ros.node_params import PARAMS, validate
+from sc_ros.pipeline.params import PARAMS, validate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,7 +28,7 @@ def test_package_xml_is_format3_ament_python_with_runtime_deps():
 def test_setup_installs_ament_resources_and_entry_points():
     text = (ROOT / "setup.py").read_text()
     for needle in ("share/ament_index/resource_index/packages", "resource/", "package.xml", "launch/*.launch.py",
-                   "config", "stereo_centernet_node = sc_ros.node:main", "sc-ros = sc_ros.cli:main"):
+                   "config", "stereo_centernet_node = sc_ros.node.detector_node:main", "sc-ros = sc_ros.cli:main"):
         assert needle in text
     cfg = (ROOT / "setup.cfg").read_text()
     assert "$base/lib/sc_ros" in cfg  # where ros2 run looks for executables

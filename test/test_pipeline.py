@@ -5,7 +5,7 @@ import pytest
 
 from sc_ros.data.synth import SynthStereoSource
 from sc_ros.geometry.iou import iou_2d, iou_bev
-from sc_ros.pipeline import StereoDetector, default_model_path
+from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
 SEED = 31337  # the shipped model was trained on seeds 0 and 2-5, validated on seeds 1 and 6
 FRAMES = 6
@@ -162,7 +162,7 @@ def test_network_coordinates_map_back_with_the_resize_convention():
     """A point projected by the camera of the network input (``StereoCamera.scaled``, the
     convention of cv2.resize) maps back to its projection by the full-size camera."""
     from sc_ros.geometry.camera import kitti_like_camera
-    from sc_ros.pipeline import _unscale
+    from sc_ros.pipeline.detector import _unscale
 
     cam = kitti_like_camera()
     s = (621 / cam.width, 188 / cam.height)   # columns and rows scale apart (rounding)
@@ -179,7 +179,7 @@ def test_preprocessing_reproduces_the_training_image_size(detector):
     """The shipped model was trained on 621x188 renders padded to 640x192: a 1242x375 camera
     image is reduced to exactly that (not to 636x192, which fits the input), and a model loaded
     with an explicit input size fits that input instead."""
-    from sc_ros.pipeline import training_content_size
+    from sc_ros.pipeline.detector import training_content_size
 
     assert training_content_size(detector.meta) == (621, 188)
     assert training_content_size({"train_config": {"data": {"source": "kitti"}}}) is None

@@ -4,7 +4,7 @@ import random
 
 import pytest
 
-from sc_ros.sync import STEREO_SLOTS, StereoSynchronizer
+from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
 MS = 1_000_000
 

@@ -10,11 +10,11 @@ import pytest
 import torch
 from test_model_codec import make_labels
 
-from sc_ros import train
 from sc_ros.geometry import box3d
 from sc_ros.geometry.camera import kitti_like_camera
 from sc_ros.model.checkpoint import load_model, read_checkpoint
 from sc_ros.model.config import ModelConfig
+from sc_ros.train import loop as train
 
 torch.set_num_threads(2)
 

@@ -175,7 +175,7 @@ def scale(sample: StereoSample, factor: float, offset: tuple[int, int] = (0, 0),
 class ResizedSource:
     """``source[i]`` scaled down to fit ``width`` x ``height`` (INTER_AREA, labels and camera
     following, :func:`scale`): training frames rendered at a camera's full size and reduced the
-    way :class:`sc_ros.pipeline.StereoDetector` reduces that camera's images at run time. A
+    way :class:`sc_ros.pipeline.detector.StereoDetector` reduces that camera's images at run time. A
     frame rendered directly at the small size has hard, aliased edges that the area-reduced
     camera image never shows; a network trained on those puts box edges about 1 px (full
     size) inside the object on reduced images (models/README.md)."""

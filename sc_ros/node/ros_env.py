@@ -10,7 +10,7 @@ import random
 import sys
 from pathlib import Path
 
-SHM_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds_localhost_shm.xml"
+SHM_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_localhost_shm.xml"
 
 
 def unique_domain_id() -> int:

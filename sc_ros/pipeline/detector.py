@@ -71,7 +71,7 @@ KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
 ORIENTATION_MODES = ("solve", "network")
 _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATEGIES,
             "orientation": ORIENTATION_MODES}
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
 
 

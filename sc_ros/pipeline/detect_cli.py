@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sc_ros.pipeline import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
+from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     from sc_ros.data.kitti import KittiObjectDataset
     from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
-    from sc_ros.pipeline import StereoDetector, default_model_path
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     opts = {"dense_alignment": args.align}
     if args.keypoints:

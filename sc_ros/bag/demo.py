@@ -13,20 +13,21 @@ import shutil
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="sc_ros.demo", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="sc_ros.bag.demo", description=__doc__.split("\n")[0])
     p.add_argument("--bag", default=str(ROOT / "bags" / "demo"))
     p.add_argument("--out", default=str(ROOT / "out" / "demo_detections"))
     p.add_argument("--checkpoint", default=None)
     args = p.parse_args(argv)
 
-    from sc_ros.bag import PRESETS, BagSettings, process
-    from sc_ros.bag_io import BagError
-    from sc_ros.demo_bag import score_against_ground_truth
-    from sc_ros.pipeline import StereoDetector, default_model_path
+    from sc_ros.bag.demo_recording import score_against_ground_truth
+    from sc_ros.bag.io import BagError
+    from sc_ros.bag.tools import BagSettings, process
+    from sc_ros.bag.topics import PRESETS
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     ckpt = Path(args.checkpoint) if args.checkpoint else default_model_path()
     if not Path(args.bag).exists():

@@ -23,8 +23,8 @@ from msg_adapters import RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import camera_infos_from_stereo
 from msg_adapters.detections import from_detection3d_array, to_detection3d_array
 from msg_adapters.image import array_to_image, rgb_to_compressed
-from sc_ros.bag import GT_TOPIC, OUT_DET2D, OUT_DET3D, PRESETS
-from sc_ros.bag_io import AtomicBagWriter, BagReader
+from sc_ros.bag.io import AtomicBagWriter, BagReader
+from sc_ros.bag.topics import GT_TOPIC, OUT_DET2D, OUT_DET3D, PRESETS
 from sc_ros.data.kitti_label import format_label_line, label_from_object, object_from_label, parse_label_line
 
 T0_NS = 1_700_000_000_000_000_000

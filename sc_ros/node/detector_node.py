@@ -38,12 +38,8 @@ from msg_adapters import AdapterError
 from msg_adapters.camera_info import StereoCameraCache
 from msg_adapters.detections import label_info, to_detection2d_array, to_detection3d_array, to_marker_array
 from msg_adapters.image import array_to_image, image_to_rgb
-from sc_ros.node_params import BY_NAME, PARAMS, validate
-from sc_ros.sync import StereoSynchronizer, SyncedSet
-
-# Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
-                    "keypoint_strategy", "orientation", "dims_refiner", "align_search_px", "align_search_step_px")
+from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
+from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
 
 
 def _stamp_ns(header: Any) -> int:
@@ -141,7 +137,7 @@ class StereoCenterNetCore:
     def load_model(self) -> None:
         """Load the detector (raises with a clear message on a bad path or device)."""
         if self._detector_factory is None:
-            from sc_ros.pipeline import StereoDetector, default_model_path
+            from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
             path = self.p["model_path"] or str(default_model_path())
             size = (self.p["input_width"], self.p["input_height"])
@@ -283,7 +279,7 @@ class StereoCenterNetCore:
         self.pubs["det2d"].publish(to_detection2d_array(objects, header))
         self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"]))
         if self.p["publish_debug_image"] and self.pubs["debug"].get_subscription_count() > 0:
-            from sc_ros.debug_view import render_debug_image
+            from sc_ros.node.debug_view import render_debug_image
 
             self.pubs["debug"].publish(array_to_image(render_debug_image(left, objects, camera), "rgb8", header))
         self.frames_out += 1

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from sc_ros.pipeline import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
+from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
 @dataclass(frozen=True)
@@ -80,3 +80,8 @@ def validate(name: str, value: Any) -> str | None:
                                  (value.startswith("cuda:") and value[5:].isdigit())):
         return f"device must be cpu, cuda or cuda:N, got {value!r}"
     return None
+
+
+# Parameters that go straight to the detector's live options.
+DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
+                    "keypoint_strategy", "orientation", "dims_refiner", "align_search_px", "align_search_step_px")

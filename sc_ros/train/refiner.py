@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
 
     from sc_ros.model.checkpoint import CheckpointError, write_checkpoint
     from sc_ros.model.refiner import predict
-    from sc_ros.pipeline import StereoDetector, default_model_path
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     def log(msg: str) -> None:
         print(msg, flush=True)

@@ -34,22 +34,9 @@ from msg_adapters import AdapterError, RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import StereoCameraCache
 from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array
 from msg_adapters.image import compressed_to_rgb, image_to_rgb
-from sc_ros.bag_io import AtomicBagWriter, BagError, BagReader
-from sc_ros.sync import STEREO_SLOTS, StereoSynchronizer
-
-PRESETS = {
-    "default": {"left_image": "/left/image_rect", "left_info": "/left/camera_info",
-                "right_image": "/right/image_rect", "right_info": "/right/camera_info"},
-    "kitti2bag": {"left_image": "/kitti/camera_color_left/image_raw",
-                  "left_info": "/kitti/camera_color_left/camera_info",
-                  "right_image": "/kitti/camera_color_right/image_raw",
-                  "right_info": "/kitti/camera_color_right/camera_info"},
-}
-OUT_DET3D, OUT_MARKERS, OUT_DET2D = "/detections_3d", "/stereo_centernet/markers", "/stereo_centernet/detections_2d"
-GT_TOPIC = "/ground_truth/detections_3d"
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED = "sensor_msgs/msg/CompressedImage"
-INFO = "sensor_msgs/msg/CameraInfo"
+from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
+from sc_ros.bag.topics import COMPRESSED, IMAGE, INFO, OUT_DET2D, OUT_DET3D, OUT_MARKERS, PRESETS
+from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
 
 def _abs(topic: str) -> str:
@@ -84,8 +71,7 @@ def settings_from_args(args: argparse.Namespace) -> BagSettings:
 
 def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     """Take sync and detector parameters from a node params file (``<node>: ros__parameters:``)."""
-    from sc_ros.node import DETECTOR_OPTIONS
-    from sc_ros.node_params import validate
+    from sc_ros.pipeline.params import DETECTOR_OPTIONS, validate
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
@@ -444,7 +430,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _detector(args, settings: BagSettings):
-    from sc_ros.pipeline import StereoDetector, default_model_path
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     opts = dict(settings.detector_options or {})
     ckpt = args.checkpoint or opts.pop("model_path", "") or str(default_model_path())
@@ -495,7 +481,7 @@ def run(args: argparse.Namespace) -> int:
             print("published: " + ", ".join(f"{t}={n}" for t, n in sorted(counts.items())))
             return 0
         if args.bag_command == "make-demo":
-            from sc_ros.demo_bag import make_demo
+            from sc_ros.bag.demo_recording import make_demo
 
             out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
                             width=args.width, height=args.height, rate_hz=args.rate)
