@@ -195,6 +195,42 @@ class ResizedSource:
                                           min(self.height, round(s.height * factor))))
 
 
+class FocalNormalisedSource:
+    """``source[i]`` resampled so that its focal length is ``focal`` pixels (fx; the rows with
+    fy, so square pixels stay square): the training side of the detector's camera
+    normalisation (:mod:`sc_ros.pipeline.detector`), so that frames of any rig show the network
+    objects at the size a ``focal``-pixel camera gives them. INTER_AREA when reducing, linear
+    when enlarging (:func:`scale`); the whole field of view is kept (no crop here)."""
+
+    def __init__(self, source, focal: float) -> None:
+        if not focal > 0:
+            raise ValueError(f"focal must be > 0 px, got {focal}")
+        self.source, self.focal = source, float(focal)
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getitem__(self, index: int) -> StereoSample:
+        s = self.source[index]
+        f = self.focal / float(s.camera.fx)
+        return scale(s, f, out_size=(max(1, round(s.width * f)), max(1, round(s.height * f))))
+
+
+def crop_or_pad(sample: StereoSample, rng: np.random.Generator | None, width: int, height: int) -> StereoSample:
+    """To exactly ``width`` x ``height``: along an axis where the image is larger, a window at a
+    random offset (``rng``; None = the top-left window), along one where it is smaller, black
+    padding at the right/bottom (labels clipped, those leaving the window dropped; camera
+    translated). A KITTI-sized frame reduced to 621x188 is only padded, as before."""
+    W, H = sample.width, sample.height
+    if (W, H) == (width, height):
+        return sample
+    dx = -int(rng.integers(0, W - width + 1)) if W > width and rng is not None else 0
+    dy = -int(rng.integers(0, H - height + 1)) if H > height and rng is not None else 0
+    if dx == 0 and dy == 0:
+        return pad_to(sample, width, height)
+    return scale(sample, 1.0, (dx, dy), out_size=(width, height))
+
+
 def random_scale(sample: StereoSample, rng: np.random.Generator, prob: float = 0.5,
                  scale_range: tuple[float, float] = (0.8, 1.2)) -> StereoSample:
     """With probability ``prob``: ``scale`` by ``s ~ U(scale_range)`` at a random offset that keeps
@@ -229,8 +265,9 @@ def augment_train(sample: StereoSample, rng: np.random.Generator, size: tuple[in
                   flip_prob: float = 0.5, scale_prob: float = 0.5,
                   scale_range: tuple[float, float] = (0.8, 1.2)) -> StereoSample:
     """The training chain: flip-swap with ``flip_prob``, random scaling with ``scale_prob``,
-    then padding to ``size`` = (width, height)."""
+    then padding to ``size`` = (width, height), or a random window of that size where the frame
+    is larger (:func:`crop_or_pad`: frames of tall rigs after focal normalisation)."""
     if rng.random() < flip_prob:
         sample = flip_swap(sample)
     sample = random_scale(sample, rng, scale_prob, scale_range)
-    return pad_to(sample, *size)
+    return crop_or_pad(sample, rng, *size)

@@ -677,11 +677,17 @@ def object_scene(camera: StereoCamera, objects: list[SceneObject], camera_height
 
 
 def sample_scene(rng: np.random.Generator, camera: StereoCamera, bank: TextureBank, templates: TemplateBank,
-                 cfg: SceneConfig | None = None) -> Scene:
-    """Draw one street scene seen by ``camera`` (all randomness from ``rng``)."""
+                 cfg: SceneConfig | None = None, mount: tuple[float, float] | None = None) -> Scene:
+    """Draw one street scene seen by ``camera`` (all randomness from ``rng``).
+
+    ``mount`` = (camera height m, pitch rad, positive looking down) of a given rig; None draws
+    KITTI's (module constants). The draws are made either way, so a frame's other randomness
+    does not depend on the mount."""
     cfg = cfg or SceneConfig()
     height = float(np.clip(rng.normal(1.65, 0.03), 1.55, 1.75))
     pitch = np.radians(np.clip(rng.normal(0.0, 0.3), -MAX_PITCH_DEG, MAX_PITCH_DEG))
+    if mount is not None:
+        height, pitch = float(mount[0]), float(mount[1])
     roll = np.radians(np.clip(rng.normal(0.0, 0.2), -MAX_ROLL_DEG, MAX_ROLL_DEG))
     up = _rot_x(pitch) @ _rot_z(roll) @ np.array([0.0, -1.0, 0.0])
     psi = rng.normal(0.0, np.radians(3.0)) if rng.random() < 0.85 else rng.normal(0.0, np.radians(10.0))

@@ -23,6 +23,7 @@ Labels follow the KITTI definitions, computed from the scene and the rendered le
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -56,6 +57,10 @@ class SynthConfig:
     min_visible_fraction: float = 0.02
     min_height_px: float = 12.0
     occlusion_thresholds: tuple[float, float, float] = OCCLUSION_THRESHOLDS
+    # A rig name (sc_ros.data.rigs: a preset, or "random" for a rig per frame); None = the
+    # KITTI-like camera at width x height (with calib_jitter). A rig sets the image size, the
+    # camera and the mount (camera height, pitch); width/height are then ignored.
+    rig: str | None = None
 
 
 def synth_camera(width: int = KITTI_WIDTH, height: int = KITTI_HEIGHT, rng: np.random.Generator | None = None,
@@ -206,13 +211,22 @@ def frame_from_scene(scene: S.Scene, rng: np.random.Generator, res: Resources, i
 def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> SynthFrame:
     """Frame ``index`` of dataset ``seed`` (deterministic; see the module docstring)."""
     cfg = config or SynthConfig()
-    res = resources(seed, cfg)
-    cam = res.camera
-    if cfg.calib_per_frame and cfg.calib_jitter > 0:
-        cam = synth_camera(cfg.width, cfg.height, np.random.default_rng(np.random.SeedSequence([seed, index, 1])),
-                           cfg.calib_jitter)
+    mount = None
+    if cfg.rig is not None:
+        from sc_ros.data.rigs import frame_rig
+
+        rig = frame_rig(cfg.rig, seed, index)
+        cfg = dataclasses.replace(cfg, width=rig.width, height=rig.height)
+        res = resources(seed, cfg)
+        cam, mount = rig.camera(), rig.mount()
+    else:
+        res = resources(seed, cfg)
+        cam = res.camera
+        if cfg.calib_per_frame and cfg.calib_jitter > 0:
+            cam = synth_camera(cfg.width, cfg.height, np.random.default_rng(np.random.SeedSequence([seed, index, 1])),
+                               cfg.calib_jitter)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
-    scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene)
+    scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene, mount=mount)
     return frame_from_scene(scene, rng, res, f"{index:06d}", cfg)
 
 

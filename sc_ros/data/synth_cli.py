@@ -33,8 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="dataset seed: frame i of seed S is always the same")
     p.add_argument("--val-fraction", type=float, default=0.2,
                    help="share of frames listed in ImageSets/val.txt (default: 0.2)")
-    p.add_argument("--width", type=int, default=1242, help="image width in pixels (default: 1242, KITTI)")
-    p.add_argument("--height", type=int, default=375, help="image height in pixels (default: 375, KITTI)")
+    p.add_argument("--width", type=int, default=None, help="image width in pixels (default: 1242, KITTI)")
+    p.add_argument("--height", type=int, default=None, help="image height in pixels (default: 375, KITTI)")
+    p.add_argument("--rig", default=None, metavar="NAME",
+                   help="camera rig: a preset (kitti, hd720_b012, fhd_b030, vga_b006) or 'random' (a rig per "
+                        "frame: size, focal length, baseline, principal point, camera height, pitch; "
+                        "sc_ros.data.rigs); sets the image size, so not with --width/--height")
     p.add_argument("--preview", metavar="PNG", help="also write a PNG grid of frames with their labels drawn")
     p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview grid (default: 6)")
     p.add_argument("--calib-jitter", type=float, default=0.0,
@@ -50,8 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _config(args):
     from sc_ros.data.synth import SynthConfig
 
-    return SynthConfig(width=args.width, height=args.height, calib_jitter=args.calib_jitter,
-                       calib_per_frame=args.calib_per_frame)
+    return SynthConfig(width=args.width or 1242, height=args.height or 375, calib_jitter=args.calib_jitter,
+                       calib_per_frame=args.calib_per_frame, rig=args.rig)
 
 
 _WORKER: dict = {}
@@ -74,6 +78,20 @@ def _make(i: int):
     return i, s.labels
 
 
+def _rig_info(name: str | None) -> dict | None:
+    """synth.json's record of the rig: the preset's values, or the random rig's ranges."""
+    if name is None:
+        return None
+    from sc_ros.data import rigs
+
+    if name != "random":
+        return rigs.PRESETS[name].to_dict()
+    return {"name": "random", "sizes": [list(s) for s in rigs.RANDOM_SIZES], "fx_px": list(rigs.FX_RANGE),
+            "hfov_deg": list(rigs.HFOV_RANGE_DEG), "baseline_m": list(rigs.BASELINE_RANGE),
+            "camera_height_m": list(rigs.HEIGHT_RANGE), "pitch_sd_deg": rigs.PITCH_SD_DEG,
+            "pitch_max_deg": rigs.PITCH_MAX_DEG, "principal_point_sd": rigs.PP_SD, "principal_point_max": rigs.PP_MAX}
+
+
 def split_ids(n: int, val_fraction: float, seed: int) -> tuple[list[str], list[str]]:
     """(train ids, val ids): ``round(n * val_fraction)`` frames drawn for val from the seed."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, SPLIT_STREAM]))
@@ -88,8 +106,18 @@ def _validate(args) -> str | None:
         return f"--frames must be >= 1, got {args.frames}"
     if not 0.0 <= args.val_fraction <= 1.0:
         return f"--val-fraction must be in [0, 1], got {args.val_fraction}"
-    if args.width < 64 or args.height < 32:
-        return f"--width/--height too small ({args.width}x{args.height}, need at least 64x32)"
+    if args.rig is not None:
+        from sc_ros.data.rigs import RIG_NAMES
+
+        if args.rig not in RIG_NAMES:
+            return f"--rig: unknown rig {args.rig!r} (choose from {', '.join(RIG_NAMES)})"
+        if args.width is not None or args.height is not None:
+            return "--rig sets the image size: leave out --width/--height"
+        if args.calib_jitter:
+            return "--rig sets the calibration: leave out --calib-jitter"
+    w, h = args.width or 1242, args.height or 375
+    if w < 64 or h < 32:
+        return f"--width/--height too small ({w}x{h}, need at least 64x32)"
     if args.workers < 1:
         return f"--workers must be >= 1, got {args.workers}"
     if not 0.0 <= args.calib_jitter < 0.2:
@@ -135,8 +163,9 @@ def run(args) -> int:
     write_split(out / "ImageSets" / "val.txt", val)
     write_split(out / "ImageSets" / "trainval.txt", [f"{i:06d}" for i in range(args.frames)])
     stats = label_stats(labels)
-    info = {"generator": "sc_ros.data.synth", "seed": args.seed, "frames": args.frames, "width": args.width,
-            "height": args.height, "val_fraction": args.val_fraction, "calib_jitter": args.calib_jitter,
+    info = {"generator": "sc_ros.data.synth", "seed": args.seed, "frames": args.frames, "width": cfg.width,
+            "height": cfg.height, "rig": _rig_info(args.rig), "val_fraction": args.val_fraction,
+            "calib_jitter": args.calib_jitter,
             "calib_per_frame": bool(args.calib_per_frame), "train": len(train), "val": len(val), "labels": stats}
     fd, tmp = tempfile.mkstemp(prefix=".synth.", suffix=".tmp", dir=out)
     with os.fdopen(fd, "w") as fh:

@@ -148,6 +148,34 @@ def load_state_strict(model: torch.nn.Module, state: dict, where: str = "checkpo
     model.load_state_dict(state, strict=True)
 
 
+PER_CLASS_HEADS = ("hm", "hm_r")  # heads with one output channel per class (ModelConfig.head_spec)
+
+
+def adapt_class_channels(state: dict, old_names, new_names) -> dict:
+    """A copy of ``state`` for a network whose classes are ``new_names`` (fine-tuning a model
+    onto more, fewer or reordered classes, ``train.init``).
+
+    The per-class output layers (``heads.out.<hm|hm_r>.weight/bias``) are rebuilt channel by
+    channel by class *name*: a class the old network has keeps its channel; a new class starts
+    as a copy of the first old class's channel (a trained "object centre" detector that the
+    fine-tuning then separates by class, rather than a blank channel that must first learn what
+    an object is). Every other tensor is class-agnostic and kept as it is."""
+    old_names, new_names = list(old_names), list(new_names)
+    if not old_names:
+        raise ValueError("adapt_class_channels: the old network has no classes")
+    out = dict(state)
+    src = [old_names.index(n) if n in old_names else 0 for n in new_names]
+    for head in PER_CLASS_HEADS:
+        for part in ("weight", "bias"):
+            key = f"heads.out.{head}.{part}"
+            if key in state:
+                t = state[key]
+                if t.shape[0] != len(old_names):
+                    raise ValueError(f"{key}: {t.shape[0]} channels for {len(old_names)} classes {old_names}")
+                out[key] = t[src].clone()
+    return out
+
+
 def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[StereoCenterNet, dict]:
     """Rebuild the network from a checkpoint, load its weights strictly, eval mode.
 

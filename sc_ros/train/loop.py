@@ -72,6 +72,10 @@ DEFAULTS: dict = {
         "render_height": 0,
         "render_from": None,    # synth: [W, H] render at this camera size, then area-reduce to the render size
         "synth": {},            # extra keyword arguments for the synthetic source
+        "rig": None,            # synth: a rig preset or "random" (sc_ros.data.rigs); sets the render size
+        "focal_px": None,       # resample every frame to this focal length (px): the model's training
+                                # focal, stored with the config in each checkpoint; the detector
+                                # normalises camera images to it (None: the legacy fixed render size)
         "kitti_root": None,     # kitti: folder with training/ and ImageSets/
         "split": "train",
         "val_frames": 0,        # synth: held-out frames (seed + 1) for a validation loss
@@ -172,7 +176,22 @@ def load_config(path: str | None, overrides: list[str] = (), base: dict | None =
 # --------------------------------------------------------------------------- data
 
 def build_source(data: dict, cfg: ModelConfig, split: str = "train"):
-    """The sample source of the config's ``data`` section (train or val)."""
+    """The sample source of the config's ``data`` section (train or val); with ``focal_px`` every
+    frame is resampled to that focal length (``FocalNormalisedSource``), whatever the source."""
+    src = _raw_source(data, cfg, split)
+    if not data.get("focal_px"):
+        return src
+    if data.get("render_from"):
+        raise ConfigError("data.focal_px and data.render_from: choose one (focal_px resamples every frame)")
+    from sc_ros.data.augment import FocalNormalisedSource
+
+    try:
+        return FocalNormalisedSource(src, float(data["focal_px"]))
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"data.focal_px: {e}") from e
+
+
+def _raw_source(data: dict, cfg: ModelConfig, split: str):
     if data["source"] == "synth":
         from sc_ros.data.scene import SceneConfig
         from sc_ros.data.synth import SynthConfig, SynthStereoSource
@@ -182,6 +201,12 @@ def build_source(data: dict, cfg: ModelConfig, split: str = "train"):
         seed = int(data["seed"]) + (0 if split == "train" else 1)
         n = int(data["frames"] if split == "train" else data["val_frames"])
         opts = dict(data.get("synth") or {})
+        if data.get("rig"):
+            from sc_ros.data.rigs import RIG_NAMES
+
+            if data["rig"] not in RIG_NAMES:
+                raise ConfigError(f"data.rig: expected one of {', '.join(RIG_NAMES)}, got {data['rig']!r}")
+            opts["rig"] = data["rig"]
         try:
             if "scene" in opts:
                 opts["scene"] = SceneConfig(**opts["scene"])
@@ -311,7 +336,13 @@ class Trainer:
             model.load_pretrained(tr["pretrained"])
         if tr.get("init") and resume is None:
             init = read_checkpoint(tr["init"])
-            load_state_strict(model, init["model"], where=f"train.init {tr['init']}")
+            state = init["model"]
+            old_names = list(init.get("class_names") or init["model_config"].get("class_names") or [])
+            if old_names and old_names != list(self.cfg.class_names):
+                from sc_ros.model.checkpoint import adapt_class_channels
+
+                state = adapt_class_channels(state, old_names, self.cfg.class_names)
+            load_state_strict(model, state, where=f"train.init {tr['init']}")
         if self.distributed and self.device.type == "cuda":
             model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
         model.to(self.device)

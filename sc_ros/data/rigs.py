@@ -1,0 +1,131 @@
+"""Stereo rigs for the synthetic generator: named presets and a randomised rig for training.
+
+A rig is a rectified stereo camera (image size, focal length, principal point, baseline) plus
+its mount on the vehicle (height of the left camera above the ground, pitch). Units: pixels
+for image quantities, metres for the baseline and the height, degrees for the pitch.
+
+Frames: for every rig except ``kitti`` the reference frame of the labels is the left camera's
+(``P_left = K [I | 0]``, ``P_right = K [I | (-b, 0, 0)]``, so ``P_right[0, 3] = -fx b``: the
+CameraInfo convention). The ``kitti`` preset is exactly the generator's KITTI camera
+(:func:`sc_ros.data.synth.synth_camera`: labels in the rectified camera-0 frame, P2 with its
+own translation), so KITTI-rig datasets are unchanged.
+
+Random rigs (``--rig random``, :func:`random_rig`), each frame its own, drawn from the frame's
+seed stream:
+
+- image size: one of :data:`RANDOM_SIZES` (KITTI 1242x375, 1280x720, 1920x1080, 640x480,
+  1280x960, 1024x512) with equal probability;
+- focal length fx = fy: log-uniform in [350, 1500] px, intersected with the horizontal fields
+  of view 35-110 deg of that image width (a 640-px wide camera with fx 1500 would see 24 deg);
+- baseline: log-uniform in [0.06, 0.60] m;
+- principal point: the image centre moved by N(0, 2 %) of the image size, clipped at +-5 %;
+- mount: camera height uniform in [0.8, 2.2] m (small robot to truck), pitch N(0, 1.5) deg
+  clipped at +-3 deg (positive = looking down).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sc_ros.geometry.camera import StereoCamera
+
+RIG_STREAM = 0x416  # SeedSequence entropy word of a frame's rig draw (not a frame index)
+RANDOM_SIZES = ((1242, 375), (1280, 720), (1920, 1080), (640, 480), (1280, 960), (1024, 512))
+FX_RANGE = (350.0, 1500.0)
+HFOV_RANGE_DEG = (35.0, 110.0)
+BASELINE_RANGE = (0.06, 0.60)
+HEIGHT_RANGE = (0.8, 2.2)
+PITCH_SD_DEG, PITCH_MAX_DEG = 1.5, 3.0
+PP_SD, PP_MAX = 0.02, 0.05
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A rectified stereo rig and its mount (pixels, metres, degrees; module docstring).
+
+    ``camera_height`` / ``pitch_deg`` of None leave the mount to the scene sampler's KITTI-like
+    draw (height N(1.65, 0.03) m, pitch N(0, 0.3) deg)."""
+
+    name: str
+    width: int
+    height: int
+    fx: float
+    baseline: float
+    cx: float | None = None          # principal point (px); None = image centre
+    cy: float | None = None
+    camera_height: float | None = None
+    pitch_deg: float | None = None
+
+    @property
+    def focal_baseline(self) -> float:
+        """f * b in px * m: disparity (px) = f b / z."""
+        return self.fx * self.baseline
+
+    def camera(self) -> StereoCamera:
+        """The rig's rectified pair (``kitti``: the generator's KITTI camera, exactly)."""
+        if self.name == "kitti":
+            from sc_ros.data.synth import synth_camera
+
+            return synth_camera(self.width, self.height)
+        cx = (self.width - 1) / 2.0 if self.cx is None else self.cx
+        cy = (self.height - 1) / 2.0 if self.cy is None else self.cy
+        K = np.array([[self.fx, 0.0, cx], [0.0, self.fx, cy], [0.0, 0.0, 1.0]])
+        P_left = np.concatenate([K, np.zeros((3, 1))], axis=1)
+        P_right = P_left.copy()
+        P_right[0, 3] = -self.fx * self.baseline
+        return StereoCamera(P_left, P_right, self.width, self.height)
+
+    def mount(self) -> tuple[float, float] | None:
+        """(camera height m, pitch rad), or None for the scene's default draw."""
+        if self.camera_height is None:
+            return None
+        return float(self.camera_height), math.radians(self.pitch_deg or 0.0)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# KITTI's camera 2 (fx 721.54 px, b 0.532 m, 1.65 m high); the others: a 720p robot stereo
+# camera, a 1080p automotive rig, a small VGA module low on a small robot.
+PRESETS: dict[str, Rig] = {
+    "kitti": Rig("kitti", 1242, 375, 721.5377, 0.5323, camera_height=None),
+    "hd720_b012": Rig("hd720_b012", 1280, 720, 700.0, 0.12, camera_height=1.2, pitch_deg=0.0),
+    "fhd_b030": Rig("fhd_b030", 1920, 1080, 1400.0, 0.30, camera_height=1.6, pitch_deg=0.0),
+    "vga_b006": Rig("vga_b006", 640, 480, 380.0, 0.06, camera_height=0.8, pitch_deg=0.0),
+}
+RIG_NAMES = (*PRESETS, "random")
+
+
+def fx_range(width: int) -> tuple[float, float]:
+    """The focal lengths (px) a random rig of this image width may have (module docstring)."""
+    lo_fov, hi_fov = (math.radians(d) for d in HFOV_RANGE_DEG)
+    f_min = width / (2.0 * math.tan(hi_fov / 2.0))
+    f_max = width / (2.0 * math.tan(lo_fov / 2.0))
+    return max(FX_RANGE[0], f_min), min(FX_RANGE[1], f_max)
+
+
+def random_rig(rng: np.random.Generator) -> Rig:
+    """One random rig (module docstring), all randomness from ``rng``."""
+    w, h = RANDOM_SIZES[int(rng.integers(len(RANDOM_SIZES)))]
+    lo, hi = fx_range(w)
+    fx = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    b = float(math.exp(rng.uniform(*(math.log(v) for v in BASELINE_RANGE))))
+    dx, dy = np.clip(rng.normal(0.0, PP_SD, 2), -PP_MAX, PP_MAX)
+    cx, cy = (w - 1) / 2.0 + dx * w, (h - 1) / 2.0 + dy * h
+    height = float(rng.uniform(*HEIGHT_RANGE))
+    pitch = float(np.clip(rng.normal(0.0, PITCH_SD_DEG), -PITCH_MAX_DEG, PITCH_MAX_DEG))
+    return Rig("random", w, h, fx, b, float(cx), float(cy), height, pitch)
+
+
+def frame_rig(name: str, seed: int, index: int) -> Rig:
+    """The rig of frame ``index`` of dataset ``seed``: the preset ``name``, or for ``random``
+    the frame's own draw (a pure function of (seed, index))."""
+    if name == "random":
+        return random_rig(np.random.default_rng(np.random.SeedSequence([int(seed), int(index), RIG_STREAM])))
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown rig {name!r} (choose from {', '.join(RIG_NAMES)})") from None
