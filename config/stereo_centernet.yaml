@@ -7,10 +7,14 @@ stereo_centernet:
     model_path: ''
     # Inference device: cpu, cuda or cuda:N. (read-only)
     device: cpu
-    # Network input width in pixels (multiple of 32); 0 = the checkpoint's. (read-only)
+    # Fixed network input width in pixels (multiple of 32); 0 = camera-normalised input (the
+    # default: focal length resampled to the model's training focal). (read-only)
     input_width: 0
-    # Network input height in pixels (multiple of 32); 0 = the checkpoint's. (read-only)
+    # Fixed network input height in pixels (multiple of 32); 0 = camera-normalised. (read-only)
     input_height: 0
+    # Pixel budget of the camera-normalised network input; larger images are scaled further
+    # (logged once, reported in diagnostics). 0 = no budget.
+    max_input_pixels: 300000
     # Minimum centre-heatmap score of a published detection.
     score_threshold: 0.25
     # Minimum vertex-heatmap score for a keypoint to be used.

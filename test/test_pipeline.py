@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sc_ros.data.synth import SynthStereoSource
+from sc_ros.geometry.camera import kitti_like_camera
 from sc_ros.geometry.iou import iou_2d, iou_bev
 from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
@@ -176,17 +177,20 @@ def test_network_coordinates_map_back_with_the_resize_convention():
 
 
 def test_preprocessing_reproduces_the_training_image_size(detector):
-    """The shipped model was trained on 621x188 renders padded to 640x192: a 1242x375 camera
-    image is reduced to exactly that (not to 636x192, which fits the input), and a model loaded
-    with an explicit input size fits that input instead."""
-    from sc_ros.pipeline.detector import training_content_size
+    """The shipped model was trained on 621x188 renders (KITTI's camera at half size) padded to
+    640x192: its training focal length is KITTI's fx / 2, so camera normalisation reduces a
+    1242x375 KITTI image to exactly that (not to 636x192, which fits the input), and a model
+    loaded with an explicit input size fits that input instead."""
+    from sc_ros.pipeline.camera_input import KITTI_FX, training_focal
 
-    assert training_content_size(detector.meta) == (621, 188)
-    assert training_content_size({"train_config": {"data": {"source": "kitti"}}}) is None
+    assert training_focal(detector.meta) == pytest.approx(KITTI_FX * 621 / 1242)
+    assert training_focal({"train_config": {"data": {"source": "kitti"}}}) == KITTI_FX
+    assert training_focal({"train_config": {"data": {"source": "synth", "focal_px": 500.0}}}) == 500.0
     img = np.full((375, 1242, 3), 200, np.uint8)
-    p = detector.preprocess(img, img)
+    cam = kitti_like_camera()
+    p = detector.preprocess(img, img, cam)
     assert p.left.shape == (192, 640, 3) and p.scale == (0.5, 188 / 375)
     assert p.left[:188, :621].min() == 200 and not p.left[188:].any() and not p.left[:, 621:].any()
     fit = StereoDetector(default_model_path(), precision="fp32", input_size=(640, 192))
-    q = fit.preprocess(img, img)
+    q = fit.preprocess(img, img, cam)
     assert q.scale == (636 / 1242, 192 / 375) and q.left[:, :636].min() == 200

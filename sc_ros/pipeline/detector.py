@@ -3,17 +3,15 @@ the node and the bag tools.
 
 Stages (timed in ``last_timing``, milliseconds):
 
-1. preprocess: any image size -> the network input size. Images larger than the network's
-   *content size* are scaled down to fit it, ``s = min(W_c / W, H_c / H)``; then both are
-   padded at the right and bottom with black to the input size (the paper pads KITTI's
-   1242x375 to 1280x384). No crop, so nothing is lost; results are mapped back with the
-   resize's pixel-centre convention, columns and rows each with their own scale. The content
-   size is the image size the network was trained on inside its padded input: for a model
-   trained on synthetic renders, the render size of its training config (621x188 in a
-   640x192 input for the shipped model), else the input size. Fitting the input instead
-   (s = 0.512, 636x192 for KITTI's size) shows the network a scale and an image bottom it
-   never saw in training: near cars, whose box reaches the image bottom, lost 5 px of box
-   bottom (models/README.md).
+1. preprocess: camera normalisation (:mod:`sc_ros.pipeline.camera_input`): both images are
+   resampled so that the camera's focal length becomes the model's training focal length
+   (stored with the checkpoint's training config; 360.77 px for the shipped model, KITTI's at
+   half size), padded at the right and bottom to the network stride (the whole field of view,
+   nothing cropped), within a pixel budget (``max_input_pixels``); results are mapped back to
+   native pixels with the resize's pixel-centre convention, columns and rows each with their
+   own scale. KITTI's 1242x375 becomes 621x188 in a 640x192 input, as the stage-6 model was
+   trained; a 1280x720 camera with fx 700 becomes 660x371 in 672x384. An explicit
+   ``input_size`` instead fits every image into that fixed input (benchmarks, export).
 2. network: one forward over the stereo pair (fastest precision the CPU offers).
 3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
    mapped back to camera pixels.
@@ -65,6 +63,7 @@ from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypo
 from sc_ros.geometry.object3d import Object3D
 from sc_ros.geometry.occlusion import screen_occlusion
 from sc_ros.geometry.solver import solve_boxes
+from sc_ros.pipeline.camera_input import DEFAULT_MAX_INPUT_PIXELS, InputPlan, plan_input, resample, training_focal
 
 ALIGN_MODES = ("none", "all", "screened")
 KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
@@ -89,6 +88,7 @@ class Preprocessed:
     left: np.ndarray
     right: np.ndarray
     scale: tuple[float, float]
+    plan: InputPlan | None = None
 
 
 def fit_to_input(img: np.ndarray, width: int, height: int,
@@ -111,17 +111,6 @@ def fit_to_input(img: np.ndarray, width: int, height: int,
     return out, (sx, sy)
 
 
-def training_content_size(meta: dict) -> tuple[int, int] | None:
-    """The image size (width, height) inside the padded network input that the checkpoint was
-    trained on: the synthetic render size of its training config; None (the input size) for
-    KITTI-trained models or checkpoints without a training config."""
-    data = (meta.get("train_config") or {}).get("data") or {}
-    if data.get("source") != "synth":
-        return None
-    w, h = int(data.get("render_width") or 0), int(data.get("render_height") or 0)
-    return (w, h) if w > 0 and h > 0 else None
-
-
 class StereoDetector:
     """Stereo CenterNet detector.
 
@@ -133,7 +122,7 @@ class StereoDetector:
     ``align_search_step_px`` (the coarse disparity step), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
-    one), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
+    one), ``max_input_pixels`` (pixel budget of the camera-normalised input, 0 = none), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -153,8 +142,10 @@ class StereoDetector:
         if input_size is not None:
             cfg = dataclasses.replace(cfg, input_width=int(input_size[0]), input_height=int(input_size[1]))
         self.cfg = cfg
-        # An explicit input_size means "fit that input" (no training-time content size).
-        self.content_size = training_content_size(meta) if input_size is None else None
+        # An explicit input_size means "fit that fixed input" (no camera normalisation).
+        self.fixed_input = input_size is not None
+        self.train_focal = training_focal(meta)
+        self.last_input: InputPlan | None = None
         self.predictor = Predictor(model, cfg, precision=precision, device=device)
         self.refiner = meta.get("dims_refiner")
         if self.refiner is not None:
@@ -170,7 +161,7 @@ class StereoDetector:
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
             "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints, "orientation": "network",
-            "dims_refiner": True,
+            "dims_refiner": True, "max_input_pixels": DEFAULT_MAX_INPUT_PIXELS,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -188,6 +179,8 @@ class StereoDetector:
                 continue
             if k not in self.options:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
+            if k == "max_input_pixels" and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+                raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
                 raise ValueError(f"dims_refiner must be true or false, got {v!r}")
             if k in _CHOICES and v not in _CHOICES[k]:
@@ -205,7 +198,8 @@ class StereoDetector:
         pre = []
         for left, right, cam in zip(lefts, rights, cameras):
             _check_pair(left, right, cam)
-            pre.append(self.preprocess(left, right))
+            pre.append(self.preprocess(left, right, cam))
+        pre = _common_size(pre)
         t1 = time.perf_counter()
         out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
         t2 = time.perf_counter()
@@ -229,16 +223,21 @@ class StereoDetector:
         box_right)`` with ``d`` the raw :class:`Detections2D3D` (network-input pixels) and the
         boxes in camera pixels, clipped to the image (what the later stages use)."""
         _check_pair(left, right, camera)
-        p = self.preprocess(left, right)
+        p = self.preprocess(left, right, camera)
         d = self._decode(self.predictor.forward(self._tensor([p.left]), self._tensor([p.right])))[0]
         return (d, *_camera_boxes(d, p.scale, camera))
 
-    def preprocess(self, left: np.ndarray, right: np.ndarray) -> Preprocessed:
-        """Both images scaled to the content size and padded to the network input (stage 1)."""
-        size = (self.cfg.input_width, self.cfg.input_height)
-        lp, s = fit_to_input(left, *size, self.content_size)
-        rp, _ = fit_to_input(right, *size, self.content_size)
-        return Preprocessed(lp, rp, s)
+    def preprocess(self, left: np.ndarray, right: np.ndarray, camera: StereoCamera) -> Preprocessed:
+        """Both images camera-normalised and padded to the network stride (stage 1; module doc)."""
+        if self.fixed_input:
+            size = (self.cfg.input_width, self.cfg.input_height)
+            lp, s = fit_to_input(left, *size)
+            rp, _ = fit_to_input(right, *size)
+            return Preprocessed(lp, rp, s)
+        plan = plan_input(left.shape[1], left.shape[0], camera.fx, camera.fy, self.train_focal,
+                          int(self.options["max_input_pixels"]))
+        self.last_input = plan
+        return Preprocessed(resample(left, plan), resample(right, plan), plan.scale, plan)
 
     # ---- internals ---------------------------------------------------------------------------
     def _decode(self, out):
@@ -335,6 +334,19 @@ class StereoDetector:
                                 box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out
+
+
+def _common_size(pre: list[Preprocessed]) -> list[Preprocessed]:
+    """Pad a batch's inputs to its largest input (pairs of different cameras in one forward)."""
+    W = max(p.left.shape[1] for p in pre)
+    H = max(p.left.shape[0] for p in pre)
+    out = []
+    for p in pre:
+        if p.left.shape[:2] != (H, W):
+            pad = ((0, H - p.left.shape[0]), (0, W - p.left.shape[1]), (0, 0))
+            p = dataclasses.replace(p, left=np.pad(p.left, pad), right=np.pad(p.right, pad))
+        out.append(p)
+    return out
 
 
 def _camera_boxes(d, s: tuple[float, float], cam: StereoCamera) -> tuple[np.ndarray, np.ndarray]:

@@ -25,10 +25,13 @@ class Param:
 PARAMS: tuple[Param, ...] = (
     Param("model_path", "", "Checkpoint file (.pt). Empty: the model shipped in models/.", read_only=True),
     Param("device", "cpu", "Inference device: cpu, cuda or cuda:N.", read_only=True),
-    Param("input_width", 0, "Network input width in pixels (multiple of 32); 0 = the checkpoint's.",
+    Param("input_width", 0, "Fixed network input width in pixels (multiple of 32); 0 = camera-normalised "
+          "input (the default: focal length resampled to the model's training focal).",
           read_only=True, range=(0, 4096)),
-    Param("input_height", 0, "Network input height in pixels (multiple of 32); 0 = the checkpoint's.",
+    Param("input_height", 0, "Fixed network input height in pixels (multiple of 32); 0 = camera-normalised.",
           read_only=True, range=(0, 4096)),
+    Param("max_input_pixels", 300000, "Pixel budget of the camera-normalised network input; larger images are "
+          "scaled further (logged once, reported in diagnostics). 0 = no budget.", range=(0, 16777216)),
     Param("score_threshold", 0.25, "Minimum centre-heatmap score of a published detection.", range=(0.0, 1.0)),
     Param("keypoint_threshold", 0.1, "Minimum vertex-heatmap score for a keypoint to be used.", range=(0.0, 1.0)),
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
@@ -83,5 +86,5 @@ def validate(name: str, value: Any) -> str | None:
 
 
 # Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
+DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels",
                     "keypoint_strategy", "orientation", "dims_refiner", "align_search_px", "align_search_step_px")
