@@ -166,3 +166,43 @@ def test_alpha_codec_all_angles():
     np.testing.assert_allclose(codec.wrap_angle_np(back - alpha), 0, atol=1e-6)
     bins, _ = codec.encode_alpha(alpha)
     assert np.all(bins.sum(axis=1) >= 1)  # every angle lies in at least one bin
+
+
+def test_three_class_targets_encode_and_decode_per_class():
+    """Car, Pedestrian and Cyclist (KITTI's evaluated classes): each object's heatmap peak is in
+    its class channel, and decoding gives back its class and its dims (prior of its class)."""
+    cam = kitti_like_camera(1242, 375).scaled(W / 1242, H / 375, W, H)
+    objects = [("Car", 1.5, 1.6, 3.9, -6.0, 1.7, 14.0, 0.3), ("Pedestrian", 1.75, 0.6, 0.8, 0.5, 1.7, 9.0, 1.2),
+               ("Cyclist", 1.7, 0.6, 1.8, 4.0, 1.7, 12.0, -1.4), ("Pedestrian", 1.6, 0.5, 0.7, -2.5, 1.7, 20.0, 0.0)]
+    scene = SimpleNamespace(camera=cam, labels=make_labels(cam, objects))
+    cfg = ModelConfig(input_width=W, input_height=H, class_names=("Car", "Pedestrian", "Cyclist"))
+    gt, t, det = roundtrip(cfg, scene)
+    assert t["hm"].shape[0] == 3
+    for c in range(3):  # a peak of 1 in every class channel, at that class's objects only
+        assert t["hm"][c].max() == pytest.approx(1.0)
+    m = match(gt, det)
+    names = [cfg.class_names[i] for i in det.class_ids]
+    assert sorted(names) == ["Car", "Cyclist", "Pedestrian", "Pedestrian"]
+    np.testing.assert_array_equal(det.class_ids, gt.class_ids[m])
+    np.testing.assert_allclose(det.dims, gt.dims[m], atol=1e-5)
+
+
+def test_class_heads_adapt_to_a_new_class_list_by_name():
+    """Fine-tuning a one-class network onto three classes (train.init): the Car channel keeps its
+    weights, new classes start as copies of it, other heads are untouched; reordering follows names."""
+    import torch
+
+    from sc_ros.model.checkpoint import adapt_class_channels
+
+    state = {"heads.out.hm.weight": torch.arange(4.0).reshape(1, 4, 1, 1), "heads.out.hm.bias": torch.tensor([-2.0]),
+             "heads.out.wh.weight": torch.ones(2, 4, 1, 1)}
+    out = adapt_class_channels(state, ["Car"], ["Car", "Pedestrian", "Cyclist"])
+    assert out["heads.out.hm.weight"].shape == (3, 4, 1, 1) and out["heads.out.hm.bias"].tolist() == [-2.0] * 3
+    assert torch.equal(out["heads.out.hm.weight"][2], state["heads.out.hm.weight"][0])
+    assert out["heads.out.wh.weight"] is state["heads.out.wh.weight"]
+    two = {"heads.out.hm.weight": torch.stack([torch.zeros(4, 1, 1), torch.ones(4, 1, 1)]),
+           "heads.out.hm.bias": torch.tensor([0.0, 1.0])}
+    back = adapt_class_channels(two, ["Car", "Pedestrian"], ["Pedestrian", "Car"])
+    assert back["heads.out.hm.bias"].tolist() == [1.0, 0.0]
+    with pytest.raises(ValueError, match="channels"):
+        adapt_class_channels(two, ["Car"], ["Car"])
