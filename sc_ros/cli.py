@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train-refiner": ("sc_ros.train.refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),
     "detect": ("sc_ros.pipeline.detect_cli", "run the detector over a KITTI-layout folder"),
+    "eval-rigs": ("sc_ros.pipeline.eval_rigs", "render frames through several stereo rigs, detect, score per rig"),
     "bag": ("sc_ros.bag.tools", "rosbag2 / MCAP tools: info, process, replay, make-demo"),
 }
 

@@ -122,7 +122,8 @@ class StereoDetector:
     ``align_search_step_px`` (the coarse disparity step), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
-    one), ``max_input_pixels`` (pixel budget of the camera-normalised input, 0 = none), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
+    one), ``max_input_pixels`` (pixel budget of the camera-normalised input, 0 = none),
+    ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
