@@ -48,3 +48,27 @@ def test_synth_argument_errors(tmp_path, capsys):
     assert "already holds a dataset" in capsys.readouterr().err
     assert main(["synth", "--frames", "1", "--width", "160", "--height", "48", "--out", str(tmp_path / "y"),
                  "--force"]) == 0
+
+
+def test_synth_rig_presets_and_random_rigs(tmp_path, capsys):
+    """``--rig``: a preset sets size and calibration; ``random`` gives each frame its own rig;
+    ``--rig`` with an explicit size, or an unknown rig, is an argument error."""
+    from sc_ros.data.rigs import PRESETS, frame_rig
+
+    assert main(["synth", "--frames", "1", "--seed", "3", "--rig", "vga_b006", "--out", str(tmp_path / "v")]) == 0
+    s = KittiObjectDataset(tmp_path / "v", split=None, classes=None)[0]
+    assert s.left.shape == (480, 640, 3) and abs(s.camera.fx - 380.0) < 1e-9 and abs(s.camera.baseline - 0.06) < 1e-9
+    info = json.loads((tmp_path / "v" / "synth.json").read_text())
+    assert info["rig"] == PRESETS["vga_b006"].to_dict() and (info["width"], info["height"]) == (640, 480)
+    assert main(["synth", "--frames", "3", "--seed", "3", "--rig", "random", "--out", str(tmp_path / "r")]) == 0
+    ds = KittiObjectDataset(tmp_path / "r", split=None, classes=None)
+    for i in range(3):
+        rig, s = frame_rig("random", 3, i), ds[i]
+        assert (s.width, s.height) == (rig.width, rig.height)
+        assert abs(s.camera.fx - rig.fx) < 1e-6 and abs(s.camera.baseline - rig.baseline) < 1e-6
+    assert json.loads((tmp_path / "r" / "synth.json").read_text())["rig"]["name"] == "random"
+    capsys.readouterr()
+    assert main(["synth", "--frames", "1", "--rig", "kitti", "--width", "640", "--out", str(tmp_path / "x")]) == 2
+    assert "leave out --width/--height" in capsys.readouterr().err
+    assert main(["synth", "--frames", "1", "--rig", "zed2", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown rig 'zed2'" in capsys.readouterr().err

@@ -163,8 +163,11 @@ def run(args) -> int:
     write_split(out / "ImageSets" / "val.txt", val)
     write_split(out / "ImageSets" / "trainval.txt", [f"{i:06d}" for i in range(args.frames)])
     stats = label_stats(labels)
-    info = {"generator": "sc_ros.data.synth", "seed": args.seed, "frames": args.frames, "width": cfg.width,
-            "height": cfg.height, "rig": _rig_info(args.rig), "val_fraction": args.val_fraction,
+    rig = _rig_info(args.rig)
+    # the image size of every frame (None for random rigs: each frame has its own)
+    size = (rig["width"], rig["height"]) if rig and "width" in rig else (None, None) if rig else (cfg.width, cfg.height)
+    info = {"generator": "sc_ros.data.synth", "seed": args.seed, "frames": args.frames, "width": size[0],
+            "height": size[1], "rig": rig, "val_fraction": args.val_fraction,
             "calib_jitter": args.calib_jitter,
             "calib_per_frame": bool(args.calib_per_frame), "train": len(train), "val": len(val), "labels": stats}
     fd, tmp = tempfile.mkstemp(prefix=".synth.", suffix=".tmp", dir=out)
