@@ -32,15 +32,18 @@ GT_PREFIX = "kitti:"
 
 
 def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width: int = 1242, height: int = 375,
-              rate_hz: float = 10.0) -> Path:
-    """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2."""
+              rate_hz: float = 10.0, rig: str | None = None) -> Path:
+    """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2;
+    ``rig`` (a preset of :mod:`sc_ros.data.rigs`) replaces the KITTI-like ``width`` x ``height``
+    camera."""
     from tqdm import tqdm
 
-    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.data.synth import SynthConfig, SynthStereoSource
 
     store = jazzy_typestore()
     f = RosbagsFactory(store)
-    src = SynthStereoSource(seed=seed, n_frames=frames, width=width, height=height)
+    src = SynthStereoSource(seed=seed, n_frames=frames, width=width, height=height,
+                            config=SynthConfig(width=width, height=height, rig=rig))
     topics = dict(PRESETS["default"])
     wr = AtomicBagWriter(out, store)
     try:

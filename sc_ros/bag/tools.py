@@ -409,6 +409,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--no-copy-inputs", action="store_true", help="do not copy the input topics")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument("--max-input-pixels", type=int, default=None,
+                   help="pixel budget of the camera-normalised network input (default: the detector's)")
     _topic_args(p)
     p = sub.add_parser("replay", help="publish a recording onto ROS topics with its timing")
     p.add_argument("bag")
@@ -426,6 +428,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--compressed", action="store_true", help="JPEG CompressedImage instead of bgr8 Image")
     p.add_argument("--width", type=int, default=1242)
     p.add_argument("--height", type=int, default=375)
+    p.add_argument("--rig", default=None, metavar="NAME",
+                   help="a camera rig preset (kitti, hd720_b012, fhd_b030, vga_b006) instead of --width/--height")
     p.add_argument("--rate", type=float, default=10.0, help="frames per second of the recording")
 
 
@@ -438,6 +442,8 @@ def _detector(args, settings: BagSettings):
     opts.pop("class_names", None)
     device = args.device or opts.pop("device", "cpu")
     opts.pop("device", None)
+    if getattr(args, "max_input_pixels", None) is not None:
+        opts["max_input_pixels"] = int(args.max_input_pixels)
     return StereoDetector(ckpt, device=device, **opts)
 
 
@@ -484,7 +490,7 @@ def run(args: argparse.Namespace) -> int:
             from sc_ros.bag.demo_recording import make_demo
 
             out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
-                            width=args.width, height=args.height, rate_hz=args.rate)
+                            width=args.width, height=args.height, rate_hz=args.rate, rig=args.rig)
             print(f"wrote {args.frames} stereo frames to {out}")
             return 0
     except BagError as exc:

@@ -30,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
+    p.add_argument("--max-input-pixels", type=int, default=None,
+                   help="pixel budget of the camera-normalised network input (default: the detector's)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         opts["dims_refiner"] = False
     if args.score_threshold is not None:
         opts["score_threshold"] = args.score_threshold
+    if args.max_input_pixels is not None:
+        opts["max_input_pixels"] = args.max_input_pixels
     try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)
         ds = KittiObjectDataset(args.data, split=args.split, classes=None)
         ids = ds.ids[: args.limit] if args.limit else ds.ids
