@@ -102,6 +102,20 @@ def test_missing_and_extra_prediction_files(dataset, tmp_path, capsys):
     assert rc == 0 and err.count("warning:") == 2
 
 
+def test_no_prediction_file_for_any_id_is_an_error(dataset, tmp_path, capsys):
+    """A wrong --pred folder (no file for any GT id) must not score 0 AP and exit 0."""
+    _, p = dataset
+    wrong = tmp_path / "wrong"
+    wrong.mkdir()
+    (wrong / "notes.txt").write_text("")
+    with pytest.raises(FileNotFoundError, match="no prediction file for any") as exc:
+        load_kitti_dirs(p["label_2"], wrong, p["split"])
+    assert str(wrong) in str(exc.value) and str(p["label_2"]) in str(exc.value)
+    assert main(["eval", "--gt", str(p["label_2"]), "--pred", str(wrong), "--split", str(p["split"])]) == 1
+    err = capsys.readouterr().err
+    assert str(wrong) in err and str(p["label_2"]) in err
+
+
 def test_malformed_lines_name_file_and_line(dataset, tmp_path, capsys):
     split, p0 = dataset
     p = _copy_tree(p0, tmp_path)

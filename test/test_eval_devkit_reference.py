@@ -172,6 +172,8 @@ def make_scene(rng, n_gt, n_det):
                              bbox=[x1, y1, x1 + w, y1 + h], dims=rng.uniform([1.4, 1.5, 3.5], [1.7, 1.9, 4.5]),
                              location=[rng.uniform(-3, 3), rng.uniform(1.4, 1.8), rng.uniform(15, 20)],
                              rotation_y=float(rng.uniform(-3, 3))))
+        if t == "DontCare" and rng.uniform() < 0.5:     # as KITTI writes them: no 3D box
+            gt[-1].dims, gt[-1].location = np.full(3, -1.0), np.full(3, -1000.0)
     det = []
     for _ in range(n_det):
         if gt and rng.uniform() < 0.7:
@@ -227,11 +229,18 @@ def test_matches_literal_devkit(seed, n_images):
                                       np.array([x.bbox for x in g]).reshape(-1, 4))
                         right = iou_2d(dr, gr)
                         ov = {"stereo_right": right, "stereo": np.minimum(left, right)}.get(metric, left)
-                    dcb = np.array([x.bbox for x in g if x.type == "DontCare"]).reshape(-1, 4)
-                    dcov = iou_2d(np.array([x.bbox for x in d]).reshape(-1, 4), dcb, criterion=0)
+                    # The devkit's DontCare test uses the metric's own overlap function
+                    # (boxoverlap(det, dc, 0)): the DontCare rows' 3D boxes for BEV/3D.
+                    dcl = [x for x in g if x.type == "DontCare"]
+                    if metric in ("bev", "3d"):
+                        fn3 = iou_bev if metric == "bev" else iou_3d
+                        dcov = fn3(_box3d(d), _box3d(dcl), criterion=0)
+                    else:
+                        dcb = np.array([x.bbox for x in dcl]).reshape(-1, 4)
+                        dcov = iou_2d(np.array([x.bbox for x in d]).reshape(-1, 4), dcb, criterion=0)
                     hsrc = dr if metric == "stereo_right" else np.array([x.bbox for x in d]).reshape(-1, 4)
                     frames.append({"gt": g, "det": d, "ov": ov.reshape(nd, len(g)).tolist(),
-                                   "dcov": dcov.reshape(nd, len(dcb)).tolist(), "det_h": list(hsrc[:, 3] - hsrc[:, 1])})
+                                   "dcov": dcov.reshape(nd, len(dcl)).tolist(), "det_h": list(hsrc[:, 3] - hsrc[:, 1])})
                 for di, diff in enumerate(("easy", "moderate", "hard")):
                     prec, aos = ref_eval_class(frames, cls.lower(), di, mo, metric == "aos")
                     want = aos if metric == "aos" else prec

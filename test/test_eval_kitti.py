@@ -131,19 +131,55 @@ def test_neighbour_class_is_ignored_other_classes_are_not():
     assert_all(evaluate(pg, pd, ("Pedestrian",)), 100.0, cls="Pedestrian")
 
 
-def test_detection_inside_dontcare_is_not_false():
+def kitti_dontcare(bbox):
+    """A DontCare row as KITTI writes it: a 2D region, no 3D box (location -1000, dims -1)."""
+    return KittiLabel("DontCare", -1, -1, -10, bbox, [-1, -1, -1], [-1000, -1000, -1000], -10)
+
+
+def test_detection_inside_dontcare_is_not_false_in_2d_only():
+    """The devkit tests DontCare with each metric's own overlap function: a KITTI DontCare row
+    (no 3D box) suppresses 2D/AOS false positives, never BEV/3D ones."""
     gt, dt = base()
-    gt[0].append(KittiLabel("DontCare", -1, -1, -10, [690, 90, 780, 160], [-1, -1, -1], [-1000, -1000, -1000], -10))
+    gt[0].append(kitti_dontcare([690, 90, 780, 160]))
     dt[0].append(obj(x1=700, x=10.0, score=0.95))             # wholly inside the region
-    # The C++ devkit applies DontCare to every metric (the Python port only to 2D).
-    assert_all(evaluate(gt, dt, ("Car",)), 100.0)
+    res = evaluate(gt, dt, ("Car",))
+    assert_all(res, 100.0, metrics=("bbox", "aos"))
+    assert_all(res, 100.0 * 41 / 42, metrics=("bev", "3d"))
     # 60% of the detection inside: above Pedestrian's 0.5, below Car's 0.7.
     gt[0][-1].bbox = np.array([664.0, 90, 736, 160])
     assert_all(evaluate(gt, dt, ("Car",)), 100.0 * 41 / 42)
     pg, pd = base(typ="Pedestrian", dims=(1.7, 0.6, 0.8))
     pg[0].append(gt[0][-1])
     pd[0].append(obj("Pedestrian", x1=700, x=10.0, score=0.95))
-    assert_all(evaluate(pg, pd, ("Pedestrian",)), 100.0, cls="Pedestrian")
+    res = evaluate(pg, pd, ("Pedestrian",))
+    assert_all(res, 100.0, metrics=("bbox", "aos"), cls="Pedestrian")
+    assert_all(res, 100.0 * 41 / 42, metrics=("bev", "3d"), cls="Pedestrian")
+
+
+def test_dontcare_with_a_3d_box_suppresses_by_that_box():
+    """A DontCare row that has a 3D box suppresses BEV/3D false positives inside it (criterion 0
+    of the metric's own overlap), as the devkit's boxoverlap(det, dc, 0) does."""
+    gt, dt = base()
+    fp = obj(x1=700, x=10.0, score=0.95)
+    dc = kitti_dontcare([690, 90, 780, 160])
+    dc.dims, dc.location = np.array([2.0, 2.5, 5.0]), np.array([10.0, 1.7, 20.0])   # encloses the FP
+    gt[0].append(dc)
+    dt[0].append(fp)
+    assert_all(evaluate(gt, dt, ("Car",)), 100.0)
+
+
+def test_dontcare_minimal_case_matches_the_devkit():
+    """Issue 18's minimal case: one Car GT, one KITTI DontCare row, and a false positive whose 2D
+    box lies inside the DontCare box but 50 m away in 3D. The C++ devkit: BEV/3D R11 Easy
+    4.5455 (precision 1/2 at the one threshold), 2D 9.0909 (the FP suppressed)."""
+    g = obj()
+    gt = [[g, kitti_dontcare([600, 80, 800, 220])]]
+    dt = [[det_of(g, 0.9), obj(x1=650, y1=100, x=0.0, z=70.0, score=0.95)]]
+    res = evaluate(gt, dt, ("Car",))
+    for m in ("bbox", "aos"):
+        assert ap(res, m, "R11") == pytest.approx(9.0909, abs=1e-4)
+    for m in ("bev", "3d"):
+        assert ap(res, m, "R11") == pytest.approx(4.5455, abs=1e-4)
 
 
 def test_detection_below_min_height_is_ignored():

@@ -12,9 +12,14 @@ devkit unless stated; every difference is listed here:
 
 1. Ground truth minimum height: the C++ devkit ignores a GT box when ``height < MIN_HEIGHT``;
    the port uses ``height <= MIN_HEIGHT``. **Followed: C++** (a 40.0 px car is Easy).
-2. DontCare regions: the C++ devkit removes unassigned detections inside DontCare regions
-   (2D overlap over the detection's area, ``criterion 0``, ``> MIN_OVERLAP``) for *every*
-   metric (2D, BEV, 3D); the port does it for the 2D metric only. **Followed: C++.**
+2. DontCare regions: the C++ devkit removes unassigned detections that overlap a DontCare row
+   by more than ``MIN_OVERLAP`` (overlap over the detection's area, ``criterion 0``) computed
+   with *each metric's own overlap function*: the 2D box overlap for 2D/AOS, the footprint
+   overlap with the DontCare row's own 3D box for BEV, the 3D overlap for 3D. KITTI's DontCare
+   rows carry no 3D box (location -1000, dims -1), so they never suppress a BEV/3D false
+   positive; the port applies DontCare to the 2D metric only. **Followed: C++** (a DontCare
+   row that does carry a 3D box suppresses BEV/3D detections inside that box). The stereo
+   metrics use the left 2D box (DontCare regions exist only in the left image).
 3. AOS: the C++ devkit skips AOS entirely when any detection has ``alpha == -10``;
    mmdetection3d computes it when some detection alpha is valid. **Followed: C++**
    (``KittiEvalResult.aos_computed`` says which; the ``aos`` metric is then absent).
@@ -53,7 +58,8 @@ The protocol (both implementations agree on all of this):
   first in file order); only if none exists, the first ignored (too small) detection. A valid
   GT matched to a valid detection is a TP (AOS adds ``(1 + cos(alpha_gt - alpha_det)) / 2``);
   a valid GT matched to nothing is a FN; a valid GT matched to an ignored detection is
-  neither. Unassigned valid detections are FP unless inside a DontCare region.
+  neither. Unassigned valid detections are FP unless inside a DontCare region (rule 2: by
+  the metric's own overlap).
 - precision = TP / (TP + FP) at each threshold (0 where TP + FP = 0, where the devkit would
   divide 0 by 0), then ``precision[i] = max(precision[i:])`` over the 41-entry array (entries
   past the last threshold are 0); AOS likewise.
@@ -205,6 +211,28 @@ def _flatten(frames: Sequence[Sequence[KittiLabel]], right: Sequence[np.ndarray]
     return _Objects(img=img, name=name.astype(str) if n else np.zeros(0, dtype=str),
                     truncated=num[:, 0], occluded=num[:, 1], alpha=num[:, 2], score=num[:, 3],
                     bbox=num[:, 4:8], box3d=num[:, [8, 9, 10, 11, 12, 13, 14]], right=rb)
+
+
+# overlap kind of a metric -> the overlap function its DontCare test uses (rule 2).
+_DC_KIND = {"left": "2d", "right": "2d", "stereo": "2d", "bev": "bev", "3d": "3d"}
+
+
+def _dontcare_overlaps(G: _Objects, D: _Objects, n_img: int) -> dict[str, np.ndarray]:
+    """Each detection's largest overlap over its own area (``criterion 0``) with a DontCare row
+    of its image, per overlap function ("2d": left boxes, "bev", "3d": the rows' 3D boxes;
+    rule 2 of the module docstring). (D,) arrays, 0 where no DontCare row overlaps."""
+    out = {k: np.zeros(D.img.size) for k in ("2d", "bev", "3d")}
+    dc_idx = np.flatnonzero(G.name == "dontcare")
+    if dc_idx.size == 0 or D.img.size == 0:
+        return out
+    gi, dj = _cross_pairs(G.img[dc_idx], D.img, n_img)
+    g = dc_idx[gi]
+    np.maximum.at(out["2d"], dj, iou_2d_pairs(D.bbox[dj], G.bbox[g], criterion=0))
+    # The rows' own 3D boxes, whatever they hold (KITTI's: 1 m squares at -1000 m, far from
+    # every real detection).
+    np.maximum.at(out["bev"], dj, iou_bev_pairs(D.box3d[dj], G.box3d[g], criterion=0))
+    np.maximum.at(out["3d"], dj, iou_3d_pairs(D.box3d[dj], G.box3d[g], criterion=0))
+    return out
 
 
 def _cross_pairs(g_img: np.ndarray, d_img: np.ndarray, n_img: int) -> tuple[np.ndarray, np.ndarray]:
@@ -415,13 +443,7 @@ def evaluate(gt: Sequence[Sequence[KittiLabel]], dt: Sequence[Sequence[KittiLabe
     if stereo:
         metrics += list(STEREO_METRICS)
 
-    # DontCare regions: each detection's largest overlap over its own area (left image).
-    dc_idx = np.flatnonzero(G.name == "dontcare")
-    dc_best = np.zeros(D.img.size)
-    if dc_idx.size and D.img.size:
-        gi, dj = _cross_pairs(G.img[dc_idx], D.img, n_img)
-        ov = iou_2d_pairs(D.bbox[dj], G.bbox[dc_idx[gi]], criterion=0)
-        np.maximum.at(dc_best, dj, ov)
+    dc_best = _dontcare_overlaps(G, D, n_img)
     h_left = np.abs(D.bbox[:, 1] - D.bbox[:, 3])
     h_right = np.abs(D.right[:, 1] - D.right[:, 3]) if stereo else h_left
     gt_h = G.bbox[:, 3] - G.bbox[:, 1]
@@ -460,7 +482,7 @@ def evaluate(gt: Sequence[Sequence[KittiLabel]], dt: Sequence[Sequence[KittiLabe
                     if key not in cache:
                         cache[key] = _statistics(
                             G.img[gsel], ig_gt, G.alpha[gsel], ig_det[view], D.score[dsel], D.alpha[dsel],
-                            dc_best[dsel] > mo, gi, dj, kinds[kind], mo)
+                            dc_best[_DC_KIND[kind]][dsel] > mo, gi, dj, kinds[kind], mo)
                     cv = _curve(cache[key], mo, use_aos=(metric == "aos"))
                     curves[sname][cls].setdefault(metric, {})[diff] = cv
                     rec = ap[sname][cls].setdefault(metric, {"R11": {}, "R40": {}})

@@ -3,8 +3,10 @@
 Layout (KITTI object benchmark): ``<gt_dir>/<id>.txt`` ground truth (15 fields per line),
 ``<pred_dir>/<id>.txt`` results (16 fields: the label fields plus ``score``). Image ids come
 from ``--split`` (one id per line, e.g. ``ImageSets/val.txt``) or else from the ground truth
-files. Rules: a missing result file counts as no detections (one warning gives the count); a
-result file for an image outside the split is ignored (one warning); a malformed line raises
+files. Rules: a missing result file counts as no detections (one warning gives the count), but
+when *no* image has a result file the folder is wrong (a mistyped ``--pred``) and that is an
+error naming both folders; a result file for an image outside the split is ignored (one
+warning); a malformed line raises
 ``KittiFormatError`` naming ``file:line``; a missing ground truth file is an error.
 
 As in the devkit's ``results/<name>/data/`` layout, a result folder holding no ``.txt`` file
@@ -187,6 +189,9 @@ def load_kitti_dirs(gt_dir: str | os.PathLike, pred_dir: str | os.PathLike, spli
             nominal.append(img_id)
         cam = StereoCamera.from_kitti_calib(camera_dir / f"{img_id}.txt", *size)
         gtr.append(gt_right_boxes(labels, cam))
+    if ids and len(missing) == len(ids):
+        raise FileNotFoundError(f"{pred_dir}: no prediction file for any of the {len(ids)} image id(s) of "
+                                f"{gt_dir} (e.g. {ids[0]}.txt); wrong prediction folder?")
     if missing:
         warnings.append(f"{len(missing)} of {len(ids)} prediction file(s) missing in {pred_dir}, counted as "
                         f"empty: {_short(missing)}")
