@@ -224,3 +224,51 @@ def test_axis_aligned_views(deg):
     assert res.valid.all()
     assert np.abs(res.location - loc).max() < 1e-3
     assert np.abs(wrap_angle(res.rotation_y - ry)).max() < 1e-4
+
+
+def test_degenerate_boxes_are_invalid():
+    """Zero-width, zero-height, point and inverted left boxes, a zero-width right box and a right
+    box right of the left box: all invalid (they used to come back valid with 12-32 px residuals)."""
+    loc, ry, dims, bl, br, alpha, up, _ = _scene(8, seed=16)
+    bl, br = bl.copy(), br.copy()
+    bl[0, 2] = bl[0, 0]                            # zero width
+    bl[1, 3] = bl[1, 1]                            # zero height
+    bl[2] = [bl[2, 0], bl[2, 1], bl[2, 0], bl[2, 1]]   # a point
+    bl[3, [0, 2]] = bl[3, [2, 0]]                  # inverted (x2 < x1)
+    br[4, 2] = br[4, 0]                            # zero-width right box
+    br[5, [0, 2]] = bl[5, [0, 2]] + 3.0            # right box 3 px right of the left box
+    res = solve_boxes(CAM, bl, br, up, dims, alpha)
+    assert res.valid.tolist() == [False] * 6 + [True] * 2
+    assert res.valid_measurements.tolist() == [False] * 6 + [True] * 2
+    for fixed in ({"fixed_alpha": alpha}, {"fixed_rotation_y": ry}):
+        assert solve_boxes(CAM, bl, br, up, dims, alpha, **fixed).valid.tolist() == [False] * 6 + [True] * 2
+    assert np.abs(res.location[6:] - loc[6:]).max() < 1e-3
+
+
+def test_residual_gate():
+    """A solve whose RMS residual exceeds ``max_residual_px`` is invalid; its measurements were valid."""
+    loc, ry, dims, bl, br, alpha, up, _ = _scene(6, seed=17)
+    bl = bl.copy()
+    bl[0, 3] += 25.0                               # bottom edge 25 px off: no box of these dims fits
+    free = solve_boxes(CAM, bl, br, up, dims, alpha)
+    assert free.valid.all() and free.residual[0] > 3.0 and free.residual[1:].max() < 1e-4
+    gated = solve_boxes(CAM, bl, br, up, dims, alpha, max_residual_px=3.0)
+    assert gated.valid.tolist() == [False] + [True] * 5
+    assert gated.valid_measurements.all() and not gated.converged[0]
+    assert gated.residual[0] == pytest.approx(free.residual[0])
+
+
+def test_solved_yaw_has_no_false_minima_near_quadrant_boundaries():
+    """orientation="solve" on 10,000 noiseless random boxes: every one within 1 mm and 1e-4 rad.
+    (One start alone fell into false minima next to the creases at alpha = k * 90 deg: 6 of
+    these 10,000, up to 6 cm and 0.03 rad off.)"""
+    loc, ry, dims, bl, br, alpha, up, _ = _scene(10000, seed=5)
+    near = np.abs(wrap_angle(alpha - np.round(alpha / (np.pi / 2)) * (np.pi / 2))) < np.radians(5)
+    assert near.sum() > 800                         # the boundary neighbourhoods are well sampled
+    res = solve_boxes(CAM, bl, br, up, dims, alpha)
+    assert res.valid.all()
+    assert np.abs(res.location - loc).max() < 1e-3
+    assert np.abs(wrap_angle(res.rotation_y - ry)).max() < 1e-4
+    # Without the second start the same boxes do land in false minima (the test has teeth).
+    single = solve_boxes(CAM, bl, br, up, dims, alpha, multistart_deg=0.0)
+    assert np.sum(np.abs(single.location - loc).max(axis=1) > 1e-3) > 0

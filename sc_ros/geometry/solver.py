@@ -29,10 +29,30 @@ rejected and retried with Levenberg-Marquardt damping ``(J^T J + lambda diag(J^T
 edges (``f*b/d`` through the exact P matrices, ``StereoCamera.depth_from_disparity``), (x0, y0)
 by back-projecting the left box centre at ``z0``, ``theta0 = alpha + arctan2(x0, z0)``.
 
+Second start (yaw solved): near a quadrant boundary of alpha the perspective keypoint's
+vertex and the box edges' corners switch, and the cost has a crease there; a start on the
+crease can descend into a false minimum (about 1 in 2700 noiseless random boxes, up to 10 cm
+and 0.06 rad off, all within 11 deg of a boundary). So an object whose yaw is free, started
+from alpha (no ``init_rotation_y``) and whose alpha lies within ``multistart_deg`` of a
+quadrant boundary is solved a second time from theta0 moved ``multistart_offset`` radians
+towards the centre of its keypoint's quadrant (away from the crease); the solve of lower cost
+is kept. Measured on 120,000 noiseless random boxes: 44 false minima with one start, none
+with the second (starting across the boundary instead fixes only some).
+
+Measurement validity (``valid = False``): the left box and the right box need a positive
+width, the left box a positive height, and the right box must lie left of the left box: the
+mean disparity of the usable (untruncated) edge pairs ``x_left - x_right`` must be positive
+(no usable pair: no disparity test; depth then comes from the box height and keypoint).
+Residual gate: a solve whose RMS reprojection residual exceeds ``max_residual_px`` is not
+valid either (the measurements do not describe one box of these dims: a point box, an
+inverted box, a right box belonging to another object). ``valid_measurements`` says which
+objects passed the measurement test, so callers can tell the two apart.
+
 Failure (``valid = False`` and ``converged = False``; location/angles stay finite, never
-NaN): fewer usable constraints than unknowns, no positive disparity and no box height to
-start from, non-finite or non-positive dims or alpha, or a singular normal matrix at the
-estimate. ``converged`` is False as well when ``max_iterations`` ran out.
+NaN): invalid measurements (above), fewer usable constraints than unknowns, no positive
+disparity and no box height to start from, non-finite or non-positive dims or alpha, a
+singular normal matrix at the estimate, or a residual above the gate. ``converged`` is False
+as well when ``max_iterations`` ran out.
 """
 
 from __future__ import annotations
@@ -59,8 +79,10 @@ class SolveResult:
     ``converged`` (N,) bool: valid and the iteration met its tolerance (a valid estimate that
     ran out of iterations, typically creeping along a crease of the cost, is still good to
     a fraction of the noise); ``residual`` (N,) RMS reprojection error in pixels over the
-    constraints used (inf when not valid); ``iterations`` (N,); ``n_constraints`` (N,);
-    ``used`` (N, 15) the constraints used."""
+    constraints used (inf when no solve ran); ``iterations`` (N,); ``n_constraints`` (N,);
+    ``used`` (N, 15) the constraints used; ``valid_measurements`` (N,) bool: the boxes passed
+    the measurement test (module docstring), so ``valid_measurements & ~valid`` with a finite
+    ``residual`` above the gate is a residual rejection."""
 
     location: np.ndarray
     rotation_y: np.ndarray
@@ -71,6 +93,7 @@ class SolveResult:
     iterations: np.ndarray
     n_constraints: np.ndarray
     used: np.ndarray
+    valid_measurements: np.ndarray
 
 
 def _as(a, n: int, k: int | None = None) -> np.ndarray:
@@ -112,6 +135,22 @@ def build_measurements(camera: StereoCamera, box_left: np.ndarray, box_right: np
     mask &= finite
     m = np.where(finite, m, 0.0)
     return m, mask
+
+
+def valid_measurements(box_left: np.ndarray, box_right: np.ndarray, mask: np.ndarray,
+                       m: np.ndarray) -> np.ndarray:
+    """(N,) bool: left box of positive width and height, right box of positive width, and a
+    positive mean disparity over the usable edge pairs (``mask``/``m`` from
+    :func:`build_measurements`); module docstring."""
+    bl = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
+    br = np.asarray(box_right, dtype=np.float64).reshape(-1, 4)
+    with np.errstate(invalid="ignore"):
+        ok = (bl[:, 2] > bl[:, 0]) & (bl[:, 3] > bl[:, 1]) & (br[:, 2] > br[:, 0])
+    pair_l = mask[:, 0] & mask[:, 4]
+    pair_r = mask[:, 2] & mask[:, 5]
+    npair = pair_l.astype(float) + pair_r.astype(float)
+    dsum = np.where(pair_l, m[:, 0] - m[:, 4], 0.0) + np.where(pair_r, m[:, 2] - m[:, 5], 0.0)
+    return ok & ((npair == 0) | (dsum > 0))
 
 
 def _initial_guess(camera: StereoCamera, m: np.ndarray, mask: np.ndarray, dims: np.ndarray,
@@ -164,6 +203,7 @@ _LO_ROWS, _LO_COORD = np.array([0, 1, 4]), np.array([0, 1, 2])
 _HI_ROWS, _HI_COORD = np.array([2, 3, 5]), np.array([0, 1, 2])
 _ALT_LO_ROWS, _ALT_HI_ROWS = _LO_ROWS + 15, _HI_ROWS + 15
 _MIN_DEPTH = 0.1  # metres; a step putting a corner closer than this to a camera is rejected
+_EXACT_COST = 1e-12  # px^2; a sum of squared residuals below this is an exact fit
 
 
 class _Model:
@@ -249,7 +289,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
                 fixed_rotation_y: np.ndarray | None = None, fixed_alpha: np.ndarray | None = None,
                 init_location: np.ndarray | None = None, init_rotation_y: np.ndarray | None = None,
                 border_margin: float = 1.0, max_iterations: int = 12, step_tol: float = 1e-9,
-                ftol: float = 1e-6, tie_px: float = 0.5) -> SolveResult:
+                ftol: float = 1e-6, tie_px: float = 0.5, max_residual_px: float = np.inf,
+                multistart_deg: float = 15.0, multistart_offset: float = 0.1) -> SolveResult:
     """Solve the 3D boxes of all N objects of a frame at once.
 
     Inputs (pixels, metres, radians): ``box_left``/``box_right`` (N, 4) = (x1, y1, x2, y2);
@@ -267,13 +308,16 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     (metres / radians), a relative cost decrease below ``ftol``, or no descent left; edges whose
     runner-up corner is within ``tie_px`` pixels get one try of the other corner (see
     ``_gauss_newton``). ``border_margin``: pixels from the border within which an edge counts
-    as truncated.
+    as truncated. ``max_residual_px``: the residual gate (RMS pixels; default none).
+    ``multistart_deg`` / ``multistart_offset`` (degrees / radians): the second start near
+    quadrant boundaries (module docstring; ``multistart_deg=0`` turns it off).
     """
     bl = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     n = bl.shape[0]
     dims = _as(dims, n, 3)
     alpha = _as(alpha, n)
     m, mask = build_measurements(camera, bl, box_right, u_p, vertices, vertex_mask, border_margin)
+    meas_ok = valid_measurements(bl, _as(box_right, n, 4), mask, m)
     kp = perspective_keypoint_index(np.where(np.isfinite(alpha), alpha, 0.0)) if keypoint_index is None \
         else np.asarray(keypoint_index, dtype=np.int64).reshape(n)
     ok = np.all(np.isfinite(dims) & (dims > 0), axis=1) & np.isfinite(alpha) & (kp >= 0) & (kp <= 3)
@@ -305,12 +349,30 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
         tied = np.where(ok, _as(fixed_alpha, n), np.nan)
         free[:, 3] &= ~np.isfinite(tied)
     n_used = mask.sum(axis=1)
-    active = ok & ok_init & (n_used >= free.sum(axis=1))
+    active = ok & meas_ok & ok_init & (n_used >= free.sum(axis=1))
     w = mask & active[:, None]
 
     model = _Model(camera, dims, kp, tied)
+    p0 = p.copy()
     p, cost, J, converged, iters = _gauss_newton(model, p, m, w, free, active, max_iterations, step_tol,
                                                  ftol, tie_px)
+    # Second start near a quadrant boundary (module docstring), on those objects only.
+    # (An exact fit needs no second start: with 5 constraints, e.g. a truncated box, another
+    # exact fit can exist, and a rounding-level cost difference must not pick it.)
+    retry = active & free[:, 3] & (cost > _EXACT_COST) & (np.abs(wrap_angle(alpha - _nearest_boundary(alpha))) < np.radians(multistart_deg))
+    if init_rotation_y is not None:
+        retry &= ~np.isfinite(_as(init_rotation_y, n))
+    if retry.any():
+        r = np.flatnonzero(retry)
+        p2 = p0[r].copy()
+        p2[:, 3] += multistart_offset * np.sign(wrap_angle(_QUADRANT_CENTRE[kp[r]] - alpha[r]))
+        m2 = _Model(camera, dims[r], kp[r], None if tied is None else tied[r])
+        p2, cost2, J2, conv2, it2 = _gauss_newton(m2, p2, m[r], w[r], free[r], active[r], max_iterations,
+                                                  step_tol, ftol, tie_px)
+        better = cost2 < cost[r] * (1.0 - 1e-9) - _EXACT_COST
+        b = r[better]
+        p[b], cost[b], J[b], converged[b] = p2[better], cost2[better], J2[better], conv2[better]
+        iters[r] += it2
     eye = np.eye(4)
     # A stationary point is a solution only if the normal matrix there is not singular.
     Jw = np.where(w[..., None] & free[:, None, :], J[:, :N_ROWS], 0.0)
@@ -322,13 +384,26 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     n_c = np.where(active, w.sum(axis=1), mask.sum(axis=1))
     rms = np.sqrt(np.where(np.isfinite(cost), cost, 0.0) / np.maximum(n_c, 1))
     rms = np.where(active & np.isfinite(cost), rms, np.inf)
+    valid &= rms <= max_residual_px
+    converged &= valid
     p[:, 3] = model.theta(p)
     p = np.where(np.isfinite(p), p, 0.0)
     ry = wrap_angle(p[:, 3])
     loc = p[:, :3].copy()
     return SolveResult(location=loc, rotation_y=ry, alpha=ry_to_alpha(ry, loc[:, 0], loc[:, 2]),
                        valid=valid, converged=converged, residual=rms, iterations=iters, n_constraints=n_c,
-                       used=w)
+                       used=w, valid_measurements=meas_ok)
+
+
+# Centre of the alpha quadrant in which each bottom vertex is the perspective keypoint
+# (keypoints._NEAREST: vertex 1 for alpha in (0, 90) deg, 0 in (90, 180), 2 in (-90, 0), 3 in
+# (-180, -90)).
+_QUADRANT_CENTRE = np.radians([135.0, 45.0, -45.0, -135.0])
+
+
+def _nearest_boundary(alpha: np.ndarray) -> np.ndarray:
+    """The quadrant boundary (a multiple of pi/2, radians) nearest each alpha."""
+    return np.round(np.asarray(alpha, dtype=np.float64) / (0.5 * np.pi)) * (0.5 * np.pi)
 
 
 def _gauss_newton(model: _Model, p: np.ndarray, m: np.ndarray, w: np.ndarray, free: np.ndarray,
