@@ -359,7 +359,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     # Second start near a quadrant boundary (module docstring), on those objects only.
     # (An exact fit needs no second start: with 5 constraints, e.g. a truncated box, another
     # exact fit can exist, and a rounding-level cost difference must not pick it.)
-    retry = active & free[:, 3] & (cost > _EXACT_COST) & (np.abs(wrap_angle(alpha - _nearest_boundary(alpha))) < np.radians(multistart_deg))
+    near = np.abs(wrap_angle(alpha - _nearest_boundary(alpha))) < np.radians(multistart_deg)
+    retry = active & free[:, 3] & (cost > _EXACT_COST) & near
     if init_rotation_y is not None:
         retry &= ~np.isfinite(_as(init_rotation_y, n))
     if retry.any():
