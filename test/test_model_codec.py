@@ -94,7 +94,7 @@ def test_roundtrip_every_head(kw):
         np.testing.assert_allclose(det.vertices, gt.vertices[m], atol=tol)
         assert det.vertices.shape == (4, 4, 2)
     elif cfg.keypoints == "one":
-        pick = perspective_vertex_index(gt.vertex_depth[m])
+        pick = perspective_vertex_index(gt.alpha[m])
         np.testing.assert_allclose(det.vertices[:, 0], gt.vertices[m][np.arange(4), pick], atol=tol)
     else:
         np.testing.assert_allclose(det.depth, gt.depth[m], rtol=1e-4)
@@ -166,3 +166,30 @@ def test_alpha_codec_all_angles():
     np.testing.assert_allclose(codec.wrap_angle_np(back - alpha), 0, atol=1e-6)
     bins, _ = codec.encode_alpha(alpha)
     assert np.all(bins.sum(axis=1) >= 1)  # every angle lies in at least one bin
+
+
+def test_one_keypoint_model_solves_with_the_vertex_its_target_encoded():
+    """A ``keypoints="one"`` model: the vertex the solver constrains (the pipeline's
+    ``perspective_keypoint``) is the vertex the training target encoded, so an ideal network
+    output solves back to the box. The case of issue 18: x 8, z 15 m, ry 100 deg, where the
+    smallest-depth vertex (the old target) is another one and solved to z 20.2 m."""
+    from sc_ros.geometry.solver import solve_boxes
+    from sc_ros.pipeline.detector import perspective_keypoint
+
+    cfg = ModelConfig(input_width=W, input_height=H, class_names=("Car",), keypoints="one")
+    cam = kitti_like_camera(1242, 375).scaled(W / 1242, H / 375, W, H)
+    box = ("Car", 1.5, 1.6, 3.9, 8.0, 1.7, 15.0, np.radians(100.0))
+    scene = SimpleNamespace(camera=cam, labels=make_labels(cam, [box]))
+    gt, _, det = roundtrip(cfg, scene)
+    assert len(det) == 1
+    u_p, kp = perspective_keypoint(det.vertices, det.vertex_scores, det.alpha, cfg.vertex_threshold)
+    # The encoded (decoded) vertex is bottom vertex kp of the GT box ...
+    np.testing.assert_allclose(det.vertices[0, 0], gt.vertices[0, kp[0]], atol=2e-3)
+    np.testing.assert_allclose(u_p[0], gt.vertices[0, kp[0], 0], atol=2e-3)
+    assert kp[0] == perspective_vertex_index(gt.alpha)[0]
+    # ... not the smallest-depth one here (the two definitions differ for this box).
+    assert kp[0] != np.argmin(gt.vertex_depth[0])
+    for fixed in (None, det.alpha):
+        sol = solve_boxes(cam, det.box_left, det.box_right, u_p, det.dims, det.alpha, kp, fixed_alpha=fixed)
+        assert sol.valid[0]
+        np.testing.assert_allclose(sol.location[0], [8.0, 1.7, 15.0], atol=0.02)

@@ -51,7 +51,8 @@ class ModelConfig:
     - ``kernel``: "aspect" (sigma_x = 0.6 w / 6, sigma_y = 0.6 h / 6, the paper's) or
       "radius" (CenterNet's isotropic radius kernel).
     - ``keypoints``: "four" bottom vertices (the paper), "one" (only the perspective
-      keypoint = the bottom vertex nearest the camera), "none" (no keypoints; a centre
+      keypoint = the bottom vertex nearest the camera, in straight-line distance, picked
+      from alpha as ``geometry.keypoints`` explains), "none" (no keypoints; a centre
       depth head is regressed instead).
     - ``class_priors``: class name -> (L, W, H) metres.
     - ``center_threshold`` / ``vertex_threshold``: decode score thresholds (0.25 / 0.1).

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sc_ros.geometry import box3d
+from sc_ros.geometry.keypoints import perspective_keypoint_index
 
 from . import codec
 from .config import DOWN_RATIO, ModelConfig
@@ -147,9 +148,14 @@ def draw_gaussian(hm: np.ndarray, cx: int, cy: int, sx: float, sy: float) -> Non
 
 # --- targets ------------------------------------------------------------------------------
 
-def perspective_vertex_index(vertex_depth: np.ndarray) -> np.ndarray:
-    """The bottom vertex nearest the camera (smallest z): the paper's perspective keypoint."""
-    return np.argmin(vertex_depth, axis=1)
+def perspective_vertex_index(alpha: np.ndarray) -> np.ndarray:
+    """The perspective keypoint a ``keypoints="one"`` model is trained on: the bottom vertex
+    nearest the camera in straight-line distance, from the observation angle ``alpha`` (N,)
+    radians -- the same rule (:func:`sc_ros.geometry.keypoints.perspective_keypoint_index`)
+    that decode and the solver apply to the network's alpha, so the vertex the solver
+    constrains is the vertex the target encoded. (The smallest-depth vertex differs for ~15 %
+    of boxes and is a boundary vertex far more often; see the keypoints module.)"""
+    return perspective_keypoint_index(alpha)
 
 
 def encode_targets(gt: ObjectsGT, cfg: ModelConfig) -> dict[str, np.ndarray]:
@@ -215,7 +221,7 @@ def encode_targets(gt: ObjectsGT, cfg: ModelConfig) -> dict[str, np.ndarray]:
         verts = gt.vertices[idx] / R  # (n, 4, 2)
         vdepth = gt.vertex_depth[idx]
         if V == 1:
-            pick = perspective_vertex_index(vdepth)
+            pick = perspective_vertex_index(gt.alpha[idx])
             verts = verts[np.arange(n), pick][:, None]
             vdepth = vdepth[np.arange(n), pick][:, None]
         valid = (vdepth > 0.1) & np.all(np.isfinite(verts), axis=-1)

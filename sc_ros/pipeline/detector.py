@@ -274,16 +274,11 @@ class StereoDetector:
         strategy = self.options["keypoint_strategy"]
         if d.vertices.shape[1] == 0:
             strategy = "none"  # the network has no keypoint heads
-        kp = perspective_keypoint_index(d.alpha)
-        ar = np.arange(n)
+        u_p_all, kp = perspective_keypoint(verts, d.vertex_scores, d.alpha, thr)
         four = verts.shape[1] == 4
         u_p, vertices, vmask = None, None, None
         if strategy != "none":
-            if four:
-                vp, ok = verts[ar, kp], d.vertex_scores[ar, kp] >= thr
-            else:  # a "one" model predicts the perspective keypoint only
-                vp, ok = verts[:, 0], d.vertex_scores[:, 0] >= thr
-            u_p = np.where(ok, vp[:, 0], np.nan)
+            u_p = u_p_all
         if strategy == "all_vertices" and four:
             vertices, vmask = verts, d.vertex_scores >= thr
         init = None
@@ -335,6 +330,23 @@ class StereoDetector:
                                 box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out
+
+
+def perspective_keypoint(vertices: np.ndarray, vertex_scores: np.ndarray, alpha: np.ndarray,
+                         threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 7th constraint of each detection: the perspective keypoint's column (N,) in camera
+    pixels (NaN where its vertex score is below ``threshold``) and its bottom-vertex index (N,)
+    for the solver. The index comes from the network's ``alpha`` by the one rule of
+    :mod:`sc_ros.geometry.keypoints` (nearest vertex), the rule the training targets use: a
+    "four" model's vertex of that index is taken, a "one" model's single vertex is that one.
+    ``vertices`` (N, V, 2) camera pixels, ``vertex_scores`` (N, V), V = 4 or 1 (V = 0: all NaN)."""
+    n = len(alpha)
+    kp = perspective_keypoint_index(alpha)
+    if vertices.shape[1] == 0:
+        return np.full(n, np.nan), kp
+    j = kp if vertices.shape[1] == 4 else np.zeros(n, np.int64)
+    ar = np.arange(n)
+    return np.where(vertex_scores[ar, j] >= threshold, vertices[ar, j, 0], np.nan), kp
 
 
 def _camera_boxes(d, s: tuple[float, float], cam: StereoCamera) -> tuple[np.ndarray, np.ndarray]:
