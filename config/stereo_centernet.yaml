@@ -25,10 +25,14 @@ stereo_centernet:
     orientation: network
     # Apply the checkpoint's dimension refiner (if it has one) before the box solve.
     dims_refiner: true
-    # Alignment search half-range in disparity pixels.
-    align_search_px: 4.0
+    # Alignment depth window half-width as a fraction of the solved depth (widened on an edge minimum).
+    align_window_fraction: 0.15
+    # Smallest alignment depth window half-width in metres.
+    align_window_min_m: 1.0
     # Alignment coarse disparity step in pixels.
     align_search_step_px: 0.75
+    # Drop objects whose box solve leaves an RMS reprojection residual above this (pixels; scaled up for boxes taller than 100 px).
+    solve_max_residual_px: 20.0
     # Classes to publish (a subset of the model's classes).
     class_names: [Car, Pedestrian, Cyclist]
     # Lifetime of published markers in seconds (0 = forever).

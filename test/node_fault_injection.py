@@ -20,8 +20,8 @@ class FaultInjectingDetector(StereoDetector):
 
 
 def factory(p):
-    keys = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment", "align_search_px",
-            "align_search_step_px")
+    keys = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment", "align_window_fraction",
+            "align_window_min_m", "align_search_step_px", "solve_max_residual_px")
     return FaultInjectingDetector(p["model_path"], device=p["device"], **{k: p[k] for k in keys})
 
 

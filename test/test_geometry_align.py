@@ -4,7 +4,7 @@ re-solve with measurements, occluded objects left untouched."""
 import numpy as np
 import pytest
 
-from sc_ros.geometry.align import _slide, align_boxes
+from sc_ros.geometry.align import _slide, align_boxes, window_search
 from sc_ros.geometry.box3d import (
     bottom_vertices,
     box2d_from_corners,
@@ -133,18 +133,63 @@ def test_alignment_recovers_depth(scenes, cost):
     assert np.median(x_err) < 0.05
 
 
-def test_search_range_is_in_disparity_pixels(scenes):
-    """Starts 3 px of disparity off (at 10-40 m): found with the default +-4 px; a +-1 px
-    search moves the box by at most 1 px plus one coarse step (2/3 px here: 4 hypotheses),
-    towards the truth."""
-    left, right, dims, loc, ry, _ = scenes[1]
+def _quadratic_cost(z_true):
+    """A synthetic matching cost with its minimum at depth ``z_true`` (per object), in inverse
+    depth like a disparity match; records the hypotheses it was asked for."""
+    seen = []
+
+    def cost_of(zh, sel):
+        seen.append((sel.copy(), zh.copy()))
+        return (1.0 / zh - 1.0 / z_true[sel, None]) ** 2, np.full(len(sel), 100)
+    return cost_of, seen
+
+
+def test_window_edge_rule_on_a_synthetic_cost():
+    """A cost whose minimum lies beyond the window: without widening it is an edge minimum (never
+    refined); widening (the window doubled, at most twice) finds it when it lies within reach;
+    beyond 2 z0 or nearer than 1 m it stays an edge."""
+    z0 = np.array([20.0, 20.0, 20.0, 3.0, 20.0])
+    zt = np.array([30.0, 16.0, 100.0, 0.5, 21.0])  # far beyond, near beyond, unreachable x2, inside
     fb = CAM.fx * CAM.baseline
-    loc0 = _slide(CAM, loc, fb / (fb / loc[:, 2] - 3.0))
+    cost_of, _ = _quadratic_cost(zt)
+    qb, dq, edge, widen, _ = window_search(cost_of, z0, fb, 0.15, 1.0, 0, 0.75, 64)
+    assert edge.tolist() == [True, True, True, True, False]
+    assert widen.tolist() == [0] * 5
+    cost_of, _ = _quadratic_cost(zt)
+    qb, dq, edge, widen, _ = window_search(cost_of, z0, fb, 0.15, 1.0, 2, 0.75, 64)
+    assert edge.tolist() == [False, False, True, True, False]
+    assert widen.tolist() == [2, 1, 2, 1, 0]       # the 3 m object's near edge stops at 1 m
+    np.testing.assert_array_less(np.abs(qb[[0, 1, 4]] - 1.0 / zt[[0, 1, 4]]), dq[[0, 1, 4]] / 2 + 1e-12)
+
+
+def test_window_is_metric_on_any_rig():
+    """The window is z0 +- max(fraction * z0, min) metres whatever the rig's f*b: the hypotheses
+    span the same depths for f*b = 20 and 800 px*m (in pixels the spans differ 40x)."""
+    z0 = np.array([5.0, 20.0, 60.0])
+    spans = []
+    for fb in (20.0, 389.0, 800.0):
+        cost_of, seen = _quadratic_cost(z0.copy())
+        window_search(cost_of, z0, fb, 0.15, 1.0, 2, 0.75, 64)
+        sel = np.concatenate([a for a, _ in seen])    # minimum inside: one pass, no widening
+        lo_hi = np.concatenate([np.stack([zh.min(axis=1), zh.max(axis=1)], axis=1) for _, zh in seen])
+        assert sorted(sel.tolist()) == [0, 1, 2]
+        spans.append(lo_hi[np.argsort(sel)])
+    for sp in spans:
+        np.testing.assert_allclose(sp, [[4.0, 6.0], [17.0, 23.0], [51.0, 69.0]], rtol=1e-9)
+
+
+def test_alignment_edge_minimum_is_not_refined(scenes):
+    """Starts 30 % of the depth off (near cars: 3-12 m at 10-40 m) lie beyond the +-15 % window:
+    with widening off they end on its edge and come back unrefined with the solve's depth
+    (before the edge rule: refined=True, metres off); with the default widening they are found."""
+    left, right, dims, loc, ry, _ = scenes[1]
+    loc0 = _slide(CAM, loc, loc[:, 2] * 1.3)
+    stuck = align_boxes(CAM, left, right, dims, loc0, ry, max_widenings=0)
+    assert stuck.edge.all() and not stuck.refined.any()
+    np.testing.assert_array_equal(stuck.location, loc0)
     res = align_boxes(CAM, left, right, dims, loc0, ry)
-    assert res.refined.all() and np.all(np.abs(fb / res.location[:, 2] - fb / loc[:, 2]) < 0.3)
-    narrow = align_boxes(CAM, left, right, dims, loc0, ry, search_px=1.0)
-    moved = fb / narrow.location[:, 2] - fb / loc0[:, 2]
-    assert np.all(moved > 0.9) and np.all(moved < 1.0 + 2.0 / 3.0 + 1e-6), moved
+    assert res.refined.all() and not res.edge.any() and np.all(res.widenings >= 1)
+    assert np.abs(res.location[:, 2] - loc[:, 2]).max() < 0.3
 
 
 def test_pixel_budget_keeps_the_strongest_gradients(scenes):
@@ -199,17 +244,20 @@ def test_occluded_objects_left_untouched():
     left = render(CAM, "left", dims, loc, ry, seed=5)
     right = render(CAM, "right", dims, loc, ry, seed=5)
     loc0 = _slide(CAM, loc, loc[:, 2] + rng.uniform(1.5, 2.5, 3))
-    # Starts 1.5-2.5 m off at 9 m are ~8 px of disparity: the search range given in metres.
-    res = align_boxes(CAM, left, right, dims, loc0, ry, screen=True, search_range=3.0)
+    # Starts 1.5-2.5 m off at 9 m (17-28 %, ~8 px of disparity): beyond the default window, found
+    # by its widening.
+    res = align_boxes(CAM, left, right, dims, loc0, ry, screen=True)
     assert res.occluded.tolist() == [False, True, False]
     np.testing.assert_array_equal(res.location[1], loc0[1])
     assert res.rotation_y[1] == ry[1] and not res.refined[1] and res.depth_shift[1] == 0.0
     assert res.refined[0] and res.refined[2]
     assert np.all(np.abs(res.location[[0, 2], 2] - loc[[0, 2], 2]) < 0.2)
-    # Without screening and masking the hidden car is "aligned" too (against its occluder's
-    # pixels); with masking alone its pixels inside the nearer box are dropped, too few remain.
+    # Without screening and masking the hidden car is matched against its occluder's pixels: the
+    # match runs to the window's edge towards the occluder's depth (9 m, far outside), so the edge
+    # rule leaves it unrefined; with masking alone its pixels inside the nearer box are dropped,
+    # too few remain.
     res2 = align_boxes(CAM, left, right, dims, loc0, ry, screen=False, mask_occluders=False)
-    assert res2.refined[1] and not res2.occluded.any()
+    assert not res2.occluded.any() and res2.edge[1] and not res2.refined[1]
     res2m = align_boxes(CAM, left, right, dims, loc0, ry, screen=False)
     assert not res2m.refined[1] and res2m.n_pixels[1] < res2.n_pixels[1]
     # Precomputed flags are honoured.

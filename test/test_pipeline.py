@@ -190,3 +190,20 @@ def test_preprocessing_reproduces_the_training_image_size(detector):
     fit = StereoDetector(default_model_path(), precision="fp32", input_size=(640, 192))
     q = fit.preprocess(img, img)
     assert q.scale == (636 / 1242, 192 / 375) and q.left[:, :636].min() == 200
+
+
+def test_invalid_solves_are_dropped_and_counted(detector, frames):
+    """The residual gate drops objects whose solve does not fit their boxes, and ``last_timing``
+    counts them; with the default gate the same frame keeps its objects."""
+    s = frames[3]
+    kept = detector.detect(s.left, s.right, s.camera)
+    t = detector.last_timing
+    assert len(kept) > 0 and t["objects"] == len(kept)
+    assert t["dropped_invalid_measurements"] == 0 and t["dropped_invalid_solves"] == 0
+    assert t["align_edge_unrefined"] >= 0
+    try:
+        detector.set_options(solve_max_residual_px=1e-3)      # no noisy solve fits this well
+        gated = detector.detect(s.left, s.right, s.camera)
+    finally:
+        detector.set_options(solve_max_residual_px=20.0)
+    assert gated == [] and detector.last_timing["dropped_invalid_solves"] >= len(kept)

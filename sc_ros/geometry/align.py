@@ -24,11 +24,25 @@ For every object the occlusion screening marks visible:
    right image sampled bilinearly where the point at depth ``z + dz_i`` on each pixel's ray
    projects (the full P matrices; for a rectified pair this is the column ``u - d`` with
    ``d = f*b / (z + dz_i)``).
-4. **Search**: coarse hypotheses spaced uniformly in disparity over the start's disparity
-   ``+- search_px`` (or over ``z +- search_range`` metres when that is given),
-   ``coarse_step_px`` apart (at most ``max_coarse`` of them), then ``fine_steps`` hypotheses
+4. **Search** over a metric depth window: ``z0 +- dz`` with ``dz = max(window_fraction * z0,
+   window_min_m)`` metres (at most ``z0``; never nearer than 1 m), converted per object to
+   disparity pixels with the rig's ``f*b`` (``d = f*b / z``). Coarse hypotheses are spaced
+   uniformly in disparity over that range, ``coarse_step_px`` apart (image sampling is a
+   pixel matter; at most ``max_coarse`` of them, at least 3), then ``fine_steps`` hypotheses
    spanning one coarse step either side of the best with the offsets recomputed there, then
    a parabola through the best fine cost and its neighbours for sub-step precision.
+   Why a fraction of the depth: the solve's depth error comes from box-edge errors that are
+   a fraction of the box's size, and a box edge off by a fraction ``e`` of a box ``W``
+   metres wide moves the depth by ``e * W * z / b``: proportional to the depth and
+   independent of the focal length. A fixed disparity range (the former +-4 px) is the same
+   window on every rig in pixels: on a rig of f*b 800 px*m it spans +-0.5 m at 10 m, on one
+   of 20 px*m it spans everything from 1 m to 2 z0. ``window_min_m`` keeps near objects
+   from a window narrower than the box's own depth extent.
+   **Edge rule**: a coarse best on the first or last hypothesis is an edge minimum (the cost
+   still falls beyond the window). The window of such an object is doubled and searched
+   again, at most ``max_widenings`` times; an object whose best is still on an edge (or whose
+   window cannot grow: clipped at 1 m and 2 z0) is left unrefined with the solve's depth
+   (``refined=False``, ``edge=True``). An edge minimum is never reported as refined.
 5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
    (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
    the viewing ray of its bottom centre (its left-image position kept) with alpha unchanged.
@@ -60,7 +74,8 @@ class AlignResult:
     """Per object (N): ``location`` (N, 3) bottom centre (metres), ``rotation_y`` (N,) radians,
     ``refined`` (N,) alignment ran and moved the box, ``occluded`` (N,) the screening result,
     ``depth_shift`` (N,) metres added to z, ``cost`` (N,) final matching cost (inf if not run),
-    ``n_pixels`` (N,) pixels used."""
+    ``n_pixels`` (N,) pixels used, ``edge`` (N,) the search ended on a window edge (module doc,
+    step 4; such objects are not refined), ``widenings`` (N,) times the window was doubled."""
 
     location: np.ndarray
     rotation_y: np.ndarray
@@ -69,6 +84,8 @@ class AlignResult:
     depth_shift: np.ndarray
     cost: np.ndarray
     n_pixels: np.ndarray
+    edge: np.ndarray
+    widenings: np.ndarray
 
 
 def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims: np.ndarray,
@@ -76,8 +93,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 box_right: np.ndarray | None = None, u_p: np.ndarray | None = None,
                 occluded: np.ndarray | None = None, columns: np.ndarray | None = None,
                 screen: bool = True, solve_rotation: bool = True, cost: str = "sad",
-                search_px: float = 4.0, search_range: float | None = None, coarse_step_px: float = 0.75,
-                max_coarse: int = 12,
+                window_fraction: float = 0.15, window_min_m: float = 1.0, max_widenings: int = 2,
+                coarse_step_px: float = 0.75, max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True, pixel_budget: int = 5000) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
@@ -91,8 +108,12 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
     nearer object (by > 0.5 m). ``pixel_budget``: pixels of all objects together (step 1).
-    Occluded objects are returned unchanged.
+    ``window_fraction`` (of the depth), ``window_min_m`` (metres), ``max_widenings``: the depth
+    window and its edge rule (step 4). Occluded objects are returned unchanged.
     """
+    if not (window_fraction >= 0 and window_min_m >= 0 and window_fraction + window_min_m > 0):
+        raise ValueError(f"alignment window: window_fraction {window_fraction} and window_min_m {window_min_m} "
+                         "must be >= 0, not both 0")
     if cost not in ("sad", "ncc"):
         raise ValueError(f"cost: expected 'sad' or 'ncc', got {cost!r}")
     loc0 = np.asarray(location, dtype=np.float64).reshape(-1, 3)
@@ -113,7 +134,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     else:
         occ = np.zeros(n, dtype=bool)
     unchanged = AlignResult(loc0.copy(), ry0.copy(), np.zeros(n, bool), occ, np.zeros(n), np.full(n, np.inf),
-                            np.zeros(n, np.int64))
+                            np.zeros(n, np.int64), np.zeros(n, bool), np.zeros(n, np.int64))
     ok = ~occ & np.all(np.isfinite(loc0), axis=1) & np.isfinite(ry0) & (loc0[:, 2] > 1.0) & \
         np.all(np.isfinite(bl), axis=1) & np.all(dims > 0, axis=1) & (camera.camera_depth(c3).min(axis=1) > 0.5)
     idx = np.where(ok)[0]
@@ -146,45 +167,27 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     h0 = A @ camera.P_right[:, :3].T + camera.P_right[:, 3]
     h1 = B @ camera.P_right[:, :3].T
 
-    # 2.-4. coarse search with offsets from the initial box, fine search with offsets from the
-    # coarse best.
+    # 2.-4. coarse search with offsets from the initial box over the metric window, widened
+    # for objects whose best lies on an edge; fine search with offsets from the coarse best.
     z0 = L[:, 2]
     fb = camera.fx * camera.baseline
-    if search_range is not None:
-        zmin = np.maximum(z0 - search_range, 1.0)
-        zmax = z0 + search_range
-    else:
-        # In disparity: the start's error is a few pixels of box-edge disparity at any depth
-        # (metres would be too wide near and too narrow far). At most half the disparity off.
-        d0 = fb / z0
-        zmin = np.maximum(fb / (d0 + search_px), 1.0)
-        zmax = fb / np.maximum(d0 - search_px, 0.5 * d0)
-    span_px = fb / zmin - fb / zmax
-    hc = np.clip(np.ceil(span_px / coarse_step_px).astype(np.int64) + 1, 3, max_coarse)
-    H = int(hc.max())
-    t = np.minimum(np.arange(H)[None, :], hc[:, None] - 1) / (hc[:, None] - 1)   # (K, H) in [0, 1]
-    q = 1.0 / zmax[:, None] + t * (1.0 / zmin[:, None] - 1.0 / zmax[:, None])   # inverse depth
     dz, hit = _depth_offsets(camera, d, L, P, A, B, valid)
-    # Objects with few coarse hypotheses (far ones) are costed apart from the near ones, so
-    # they do not pay for the padding to the largest count.
-    c_coarse = np.full(q.shape, np.inf)
-    npx = np.zeros(len(idx), dtype=np.int64)
-    for sel in (hc <= 8, hc > 8):
-        if sel.any():
-            hs = int(hc[sel].max())
-            c_coarse[sel, :hs], npx[sel] = _costs(1.0 / q[sel, :hs], dz[sel], hit[sel], lv[sel], h0[sel], h1[sel],
-                                                  gr, rows_lo, W, cost, min_pixels)
-    b = np.argmin(c_coarse, axis=1)
-    kk = np.arange(len(idx))
-    dq = (1.0 / zmin - 1.0 / zmax) / (hc - 1)            # coarse spacing in inverse depth
-    z_c = 1.0 / q[kk, b]
+    K = len(idx)
+
+    def coarse_cost(zh, sel):
+        return _costs(zh, dz[sel], hit[sel], lv[sel], h0[sel], h1[sel], gr, rows_lo, W, cost, min_pixels)
+
+    q_best, dq, edge, widen, npx = window_search(coarse_cost, z0, fb, window_fraction, window_min_m,
+                                                 max_widenings, coarse_step_px, max_coarse)
+    kk = np.arange(K)
+    z_c = 1.0 / q_best
     # Offsets again at the coarse best (box slid along its viewing ray to that depth); the fine
     # grid spans one coarse step either side, the parabola refines between its samples.
     Lc = _slide(camera, L, z_c)
     dz, hit = _depth_offsets(camera, d, Lc, P, A, B, valid)
     nf = max(int(fine_steps) // 2, 1)
     f = np.arange(-nf, nf + 1) / nf                                               # (F,)
-    qf = q[kk, b][:, None] + f[None, :] * dq[:, None]
+    qf = q_best[:, None] + f[None, :] * dq[:, None]
     qf = np.maximum(qf, 1e-3)
     c_fine, npx = _costs(1.0 / qf, dz, hit, lv, h0, h1, gr, rows_lo, W, cost, min_pixels)
     j = np.argmin(c_fine, axis=1)
@@ -196,7 +199,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
         off = np.where(inner, 0.5 * (cm - cp) / np.where(inner, denom, 1.0), 0.0)
     q_best = qf[kk, j] + np.clip(off, -0.5, 0.5) * (dq / nf)
     z_new = 1.0 / q_best
-    good = np.isfinite(c0) & (npx >= min_pixels) & (z_new > 1.0) & np.isfinite(z_new)
+    good = np.isfinite(c0) & (npx >= min_pixels) & (z_new > 1.0) & np.isfinite(z_new) & ~edge
 
     # 5. re-solve x, y, theta with z held.
     loc_new = _slide(camera, L, z_new)
@@ -225,7 +228,56 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     shift[gi] = z_new[good] - z0[good]
     out_cost[idx] = np.where(good, c0, np.inf)
     npix[idx] = npx
-    return AlignResult(out_loc, out_ry, refined, occ, shift, out_cost, npix)
+    out_edge = np.zeros(n, bool)
+    out_edge[idx] = edge
+    out_widen = np.zeros(n, np.int64)
+    out_widen[idx] = widen
+    return AlignResult(out_loc, out_ry, refined, occ, shift, out_cost, npix, out_edge, out_widen)
+
+
+def window_search(cost_of, z0: np.ndarray, fb: float, window_fraction: float, window_min_m: float,
+                  max_widenings: int, step_px: float, max_coarse: int):
+    """The coarse search of step 4 with its edge rule (module docstring).
+
+    ``cost_of(zh, sel)`` returns the costs (k, H) of depth hypotheses ``zh`` (k, H) metres for
+    the objects ``sel`` (indices into ``z0``) and their pixel counts (k,); ``z0`` (K,) start
+    depths in metres; ``fb`` the rig's f*b (px*m). Returns the best inverse depth (K,), the
+    coarse spacing in inverse depth (K,), ``edge`` (K,) the best is still on a window edge
+    after the last widening, ``widenings`` (K,) and the pixel counts (K,).
+    """
+    K = len(z0)
+    half = np.minimum(np.maximum(window_fraction * z0, window_min_m), z0)
+    q_best, dq = np.zeros(K), np.zeros(K)
+    edge, widen = np.zeros(K, bool), np.zeros(K, np.int64)
+    npx = np.zeros(K, dtype=np.int64)
+    sel = np.arange(K)
+    for attempt in range(int(max_widenings) + 1):
+        zmin, zmax = np.maximum(z0[sel] - half[sel], 1.0), z0[sel] + half[sel]
+        span_px = fb / zmin - fb / zmax
+        hc = np.clip(np.ceil(span_px / step_px).astype(np.int64) + 1, 3, max_coarse)
+        H = int(hc.max()) if len(hc) else 3
+        t = np.minimum(np.arange(H)[None, :], hc[:, None] - 1) / (hc[:, None] - 1)   # (k, H) in [0, 1]
+        q = 1.0 / zmax[:, None] + t * (1.0 / zmin[:, None] - 1.0 / zmax[:, None])   # inverse depth
+        # Objects with few coarse hypotheses (far ones) are costed apart from the near ones, so
+        # they do not pay for the padding to the largest count.
+        c = np.full(q.shape, np.inf)
+        for part in (hc <= 8, hc > 8):
+            if part.any():
+                hs = int(hc[part].max())
+                c[part, :hs], npx[sel[part]] = cost_of(1.0 / q[part, :hs], sel[part])
+        b = np.argmin(c, axis=1)
+        kk = np.arange(len(sel))
+        # -1: best on the far edge (zmax), +1: on the near edge (zmin), 0: inside (or no cost).
+        side = np.where(~np.isfinite(c[kk, b]), 0, np.where(b == 0, -1, np.where(b == hc - 1, 1, 0)))
+        q_best[sel], dq[sel], edge[sel] = q[kk, b], (1.0 / zmin - 1.0 / zmax) / (hc - 1), side != 0
+        # Widen only where that edge can still move (the far edge stops at 2 z0, the near one at 1 m).
+        grow = ((side < 0) & (half[sel] < z0[sel])) | ((side > 0) & (z0[sel] - half[sel] > 1.0))
+        if attempt == int(max_widenings) or not grow.any():
+            break
+        sel = sel[grow]
+        half[sel] = np.minimum(2.0 * half[sel], z0[sel])
+        widen[sel] += 1
+    return q_best, dq, edge, widen, npx
 
 
 def _check_image(img: np.ndarray, camera: StereoCamera, name: str) -> None:

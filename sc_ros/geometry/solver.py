@@ -43,9 +43,14 @@ Measurement validity (``valid = False``): the left box and the right box need a 
 width, the left box a positive height, and the right box must lie left of the left box: the
 mean disparity of the usable (untruncated) edge pairs ``x_left - x_right`` must be positive
 (no usable pair: no disparity test; depth then comes from the box height and keypoint).
-Residual gate: a solve whose RMS reprojection residual exceeds ``max_residual_px`` is not
-valid either (the measurements do not describe one box of these dims: a point box, an
-inverted box, a right box belonging to another object). ``valid_measurements`` says which
+Residual gate: a solve whose RMS reprojection residual exceeds ``max_residual_px`` (for a
+left box up to ``RESIDUAL_REF_HEIGHT_PX`` = 100 px tall; proportionally more for taller
+boxes, whose measured edges err by a proportionally larger number of pixels) is not valid
+either: the measurements do not describe one box of these dims (a right box belonging to
+another object, a garbage box). Measured with the shipped model on 40 frames of the tuning
+set: good detections (within 1 m of a labelled car) reach 23.6 px RMS on a 186 px tall near
+car and 11.7 px on a 95 px one, while detections 4-17 m off reach 30-44 px on 35-64 px tall
+boxes. ``valid_measurements`` says which
 objects passed the measurement test, so callers can tell the two apart.
 
 Failure (``valid = False`` and ``converged = False``; location/angles stay finite, never
@@ -203,6 +208,7 @@ _LO_ROWS, _LO_COORD = np.array([0, 1, 4]), np.array([0, 1, 2])
 _HI_ROWS, _HI_COORD = np.array([2, 3, 5]), np.array([0, 1, 2])
 _ALT_LO_ROWS, _ALT_HI_ROWS = _LO_ROWS + 15, _HI_ROWS + 15
 _MIN_DEPTH = 0.1  # metres; a step putting a corner closer than this to a camera is rejected
+RESIDUAL_REF_HEIGHT_PX = 100.0  # the residual gate scales with left boxes taller than this
 _EXACT_COST = 1e-12  # px^2; a sum of squared residuals below this is an exact fit
 
 
@@ -308,7 +314,8 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     (metres / radians), a relative cost decrease below ``ftol``, or no descent left; edges whose
     runner-up corner is within ``tie_px`` pixels get one try of the other corner (see
     ``_gauss_newton``). ``border_margin``: pixels from the border within which an edge counts
-    as truncated. ``max_residual_px``: the residual gate (RMS pixels; default none).
+    as truncated. ``max_residual_px``: the residual gate (RMS pixels for a box up to 100 px
+    tall, scaled with taller boxes; module docstring; default none).
     ``multistart_deg`` / ``multistart_offset`` (degrees / radians): the second start near
     quadrant boundaries (module docstring; ``multistart_deg=0`` turns it off).
     """
@@ -385,7 +392,7 @@ def solve_boxes(camera: StereoCamera, box_left: np.ndarray, box_right: np.ndarra
     n_c = np.where(active, w.sum(axis=1), mask.sum(axis=1))
     rms = np.sqrt(np.where(np.isfinite(cost), cost, 0.0) / np.maximum(n_c, 1))
     rms = np.where(active & np.isfinite(cost), rms, np.inf)
-    valid &= rms <= max_residual_px
+    valid &= rms <= max_residual_px * np.maximum(1.0, (bl[:, 3] - bl[:, 1]) / RESIDUAL_REF_HEIGHT_PX)
     converged &= valid
     p[:, 3] = model.theta(p)
     p = np.where(np.isfinite(p), p, 0.0)

@@ -27,6 +27,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-dims-refiner", action="store_true",
                    help="do not apply the checkpoint's dimension refiner (the one-stage network's dims)")
     p.add_argument("--score-threshold", type=float, default=None)
+    p.add_argument("--align-window-fraction", type=float, default=None, metavar="F",
+                   help="alignment depth window half-width as a fraction of the solved depth (default 0.15)")
+    p.add_argument("--align-window-min-m", type=float, default=None, metavar="M",
+                   help="smallest alignment depth window half-width in metres (default 1.0)")
+    p.add_argument("--solve-max-residual-px", type=float, default=None, metavar="PX",
+                   help="drop objects whose box solve leaves an RMS residual above PX pixels (default 20; "
+                        "scaled up for boxes over 100 px tall)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
@@ -46,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
-    if args.score_threshold is not None:
-        opts["score_threshold"] = args.score_threshold
+    for k in ("score_threshold", "align_window_fraction", "align_window_min_m", "solve_max_residual_px"):
+        if getattr(args, k) is not None:
+            opts[k] = getattr(args, k)
     try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)
         ds = KittiObjectDataset(args.data, split=args.split, classes=None)
         ids = ds.ids[: args.limit] if args.limit else ds.ids

@@ -38,9 +38,14 @@ Stages (timed in ``last_timing``, milliseconds):
    of the solve, started from the network's alpha). A departure from the paper, chosen on
    a tuning set and confirmed on the val set: the network's angle is closer to the truth
    than the solved one, and holding it nearly doubles AP_3D (models/README.md).
+   Objects with degenerate boxes or a solve residual above ``solve_max_residual_px`` are
+   dropped and counted in ``last_timing`` (``dropped_invalid_measurements``,
+   ``dropped_invalid_solves``).
 5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
-   (visible objects only, the paper's method), ``all`` or ``none``.
+   (visible objects only, the paper's method), ``all`` or ``none``, over a metric depth window
+   (``align_window_fraction`` of the depth, at least ``align_window_min_m``) widened on an edge
+   minimum; objects still on an edge stay unrefined (``align_edge_unrefined`` counts them).
 
 Between decode and the solve, a checkpoint that carries a refiner (:mod:`sc_ros.model.refiner`,
 not in the paper) corrects the box edges and the dims it was trained to correct from
@@ -71,6 +76,9 @@ KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
 ORIENTATION_MODES = ("solve", "network")
 _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATEGIES,
             "orientation": ORIENTATION_MODES}
+# Residual gate of the box solve (RMS px for boxes up to 100 px tall, scaled with taller ones;
+# chosen from the shipped model's residuals, geometry.solver).
+SOLVE_MAX_RESIDUAL_PX = 20.0
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
 
@@ -129,8 +137,10 @@ class StereoDetector:
     :meth:`set_options`, except ``precision``/``input_size``): ``score_threshold`` (centre
     heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
-    ``align_search_px`` (disparity pixels either side of the solved box's),
-    ``align_search_step_px`` (the coarse disparity step), ``keypoint_strategy`` (four | one | none |
+    ``align_window_fraction`` / ``align_window_min_m`` (the alignment's depth window: the solved
+    depth +- max(fraction * z, min) metres, widened on an edge minimum; ``geometry.align`` step 4),
+    ``align_search_step_px`` (the coarse disparity step, pixels), ``solve_max_residual_px`` (the
+    solve's residual gate, RMS pixels: objects above it are dropped), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
     one), ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
@@ -168,9 +178,9 @@ class StereoDetector:
             self.refiner = fold_batchnorm(self.refiner.to(plan.device)).to(memory_format=fmt)
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
-            "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
-            "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints, "orientation": "network",
-            "dims_refiner": True,
+            "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_window_fraction": 0.15,
+            "align_window_min_m": 1.0, "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints,
+            "orientation": "network", "dims_refiner": True, "solve_max_residual_px": SOLVE_MAX_RESIDUAL_PX,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -211,7 +221,8 @@ class StereoDetector:
         t2 = time.perf_counter()
         dets = self._decode(out)
         t3 = time.perf_counter()
-        results, timing = [], {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0}
+        results, timing = [], {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0,
+                               "invalid_measurements": 0, "invalid_solves": 0, "align_edge": 0}
         for d, p, left, right, cam in zip(dets, pre, lefts, rights, cameras):
             results.append(self._geometry(d, p.scale, left, right, cam, timing))
         t4 = time.perf_counter()
@@ -221,6 +232,11 @@ class StereoDetector:
             "screening": timing["screening"] * 1e3, "alignment": timing["alignment"] * 1e3,
             "postprocess": (t4 - t2) * 1e3, "total": (t4 - t0) * 1e3,
             "objects": float(sum(len(r) for r in results)),
+            # counts: objects dropped for invalid boxes / an invalid solve (residual gate, no
+            # depth), and aligned objects left unrefined on an alignment-window edge
+            "dropped_invalid_measurements": float(timing["invalid_measurements"]),
+            "dropped_invalid_solves": float(timing["invalid_solves"]),
+            "align_edge_unrefined": float(timing["align_edge"]),
         }
         return results
 
@@ -290,10 +306,14 @@ class StereoDetector:
         # ray angle follows the solved position (one solve of x, y, z); "solve" frees theta.
         hold = self.options["orientation"] == "network"
         sol = solve_boxes(cam, bl, br, u_p, dims, d.alpha, kp, vertices=vertices, vertex_mask=vmask,
-                          init_location=init, fixed_alpha=d.alpha if hold else None)
+                          init_location=init, fixed_alpha=d.alpha if hold else None,
+                          max_residual_px=float(self.options["solve_max_residual_px"]))
         loc, ry = sol.location, sol.rotation_y
         tb = time.perf_counter()
         good = sol.valid & np.all(np.isfinite(loc), axis=1) & (loc[:, 2] > 0.5) & np.isfinite(ry)
+        # Invalid solves are dropped, and counted (``last_timing``): bad boxes vs residual gate.
+        timing["invalid_measurements"] += int(np.sum(~sol.valid_measurements))
+        timing["invalid_solves"] += int(np.sum(~good & sol.valid_measurements))
         occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)
         tc = time.perf_counter()
         refined = np.zeros(n, bool)
@@ -311,11 +331,13 @@ class StereoDetector:
                               box_right=br[idx], u_p=None if u_p is None else u_p[idx], columns=columns,
                               solve_rotation=not hold,
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
-                              search_px=float(self.options["align_search_px"]),
+                              window_fraction=float(self.options["align_window_fraction"]),
+                              window_min_m=float(self.options["align_window_min_m"]),
                               coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64)
             loc = loc.copy()
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined
+            timing["align_edge"] += int(res.edge.sum())
         td = time.perf_counter()
         timing["dims_refiner"] += ta - t0
         timing["solve"] += tb - ta

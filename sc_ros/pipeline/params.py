@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
+from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES, SOLVE_MAX_RESIDUAL_PX
 
 
 @dataclass(frozen=True)
@@ -39,8 +39,15 @@ PARAMS: tuple[Param, ...] = (
     Param("orientation", "network", "Box yaw: network (held at the network's angle) or solve (the paper).",
           choices=ORIENTATION_MODES),
     Param("dims_refiner", True, "Apply the checkpoint's dimension refiner (if it has one) before the box solve."),
-    Param("align_search_px", 4.0, "Alignment search half-range in disparity pixels.", range=(0.5, 30.0)),
+    Param("align_window_fraction", 0.15,
+          "Alignment depth window half-width as a fraction of the solved depth (widened on an edge minimum).",
+          range=(0.0, 1.0)),
+    Param("align_window_min_m", 1.0, "Smallest alignment depth window half-width in metres.", range=(0.1, 50.0)),
     Param("align_search_step_px", 0.75, "Alignment coarse disparity step in pixels.", range=(0.05, 5.0)),
+    Param("solve_max_residual_px", SOLVE_MAX_RESIDUAL_PX,
+          "Drop objects whose box solve leaves an RMS reprojection residual above this (pixels; scaled up for "
+          "boxes taller than 100 px).",
+          range=(0.1, 1000.0)),
     Param("class_names", ["Car", "Pedestrian", "Cyclist"],
           "Classes to publish (a subset of the model's classes)."),
     Param("marker_lifetime", 0.5, "Lifetime of published markers in seconds (0 = forever).", range=(0.0, 60.0)),
@@ -84,4 +91,5 @@ def validate(name: str, value: Any) -> str | None:
 
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
-                    "keypoint_strategy", "orientation", "dims_refiner", "align_search_px", "align_search_step_px")
+                    "keypoint_strategy", "orientation", "dims_refiner", "align_window_fraction",
+                    "align_window_min_m", "align_search_step_px", "solve_max_residual_px")
