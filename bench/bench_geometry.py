@@ -4,8 +4,9 @@
   pedestrians, cyclists at 5..60 m, measurements with 0.5 px noise, the 7 constraints),
   median over 40 frames of the frame time / 20. Baseline: the same objects solved one call
   per object, same run (what batching buys).
-- ``geometry.align_ms_per_object``: ``align_boxes`` (SAD, default search: +-4 px of disparity,
-  12 coarse and 7 fine hypotheses, the default pixel budget: 250 pixels per object at 20) on
+- ``geometry.align_ms_per_object``: ``align_boxes`` (SAD, default search: the depth window
+  +-15 % of the depth (at least 1 m), widened on edge minima, at most 12 coarse and 7 fine
+  hypotheses, the default pixel budget: 250 pixels per object at 20) on
   a 20-car frame, median over 15 runs of the frame time / 20, including the grey conversion
   of the rows in use. The work does not depend on the picture, so the frame is smooth random
   texture. The cars are piled at random, so occluder masking would empty half of them: it is
