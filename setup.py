@@ -16,8 +16,12 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
         ("share/" + package_name + "/config", [f for f in glob("config/*") if not f.endswith("/train")]),
         ("share/" + package_name + "/config/train", glob("config/train/*.yaml")),
+        # The shipped model: sc_ros.pipeline.resources finds it here through the ament index.
+        ("share/" + package_name + "/models", glob("models/*.pt") + ["models/README.md"]),
     ],
     install_requires=["setuptools"],
+    # colcon test runs pytest (not the unittest fallback) only when pytest is a test extra.
+    extras_require={"test": ["pytest"]},
     zip_safe=False,
     maintainer="sc_ros developers",
     maintainer_email="dev@sc-ros.invalid",

@@ -50,11 +50,12 @@ def write_results(area: str, records: list[dict]) -> Path:
 def bench_checkpoint(tmp_dir: str | os.PathLike, width: int = 1280, height: int = 384) -> tuple[Path, bool]:
     """The shipped model if present (True), else a random-initialised one at ``width`` x ``height``
     (False; timings then use a score threshold of 0 and top-K objects, see each record's detail)."""
-    from sc_ros.pipeline.detector import default_model_path
+    from sc_ros.pipeline.resources import ModelNotFoundError, default_model_path
 
-    shipped = default_model_path()
-    if shipped.is_file():
-        return shipped, True
+    try:
+        return default_model_path(), True
+    except ModelNotFoundError:
+        pass
     import torch
 
     from sc_ros.model.checkpoint import save_checkpoint

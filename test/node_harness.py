@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from executables import find_executable
 
 from sc_ros.node.ros_env import localhost_env
 
@@ -42,9 +43,9 @@ class NodeProcess:
 
     def __init__(self, env: dict, params: dict, flavour: str = "plain", extra_args: list[str] | None = None):
         if flavour == "plain":
-            cmd = [str(Path(sys.executable).parent / "stereo_centernet_node")]
+            cmd = [find_executable("stereo_centernet_node")]
         elif flavour == "lifecycle":
-            cmd = [str(Path(sys.executable).parent / "stereo_centernet_lifecycle_node")]
+            cmd = [find_executable("stereo_centernet_lifecycle_node")]
         else:
             cmd = [sys.executable, str(Path(__file__).resolve().parent / "node_fault_injection.py")]
         cmd += ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={_ros_value(v)}")]

@@ -4,11 +4,11 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from executables import find_executable
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from node_harness import Client, NodeProcess, make_checkpoint, node_env
@@ -19,7 +19,7 @@ from sc_ros.bag.tools import BagSettings, process
 from sc_ros.bag.topics import OUT_DET3D, OUT_MARKERS, PRESETS
 from sc_ros.pipeline.detector import StereoDetector
 
-SC_ROS = str(Path(sys.executable).parent / "sc-ros")
+SC_ROS = find_executable("sc-ros")
 
 
 @pytest.fixture(scope="module")

@@ -3,14 +3,13 @@ out (empty files included), parallel right-box files, readable by ``sc-ros eval`
 
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from executables import find_executable
 
 from sc_ros.data.kitti_label import read_label_file
 
-SC_ROS = str(Path(sys.executable).parent / "sc-ros")
+SC_ROS = find_executable("sc-ros")
 
 
 @pytest.fixture(scope="module")

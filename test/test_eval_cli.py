@@ -196,11 +196,11 @@ def test_output_into_a_closed_pipe_is_not_an_error(dataset):
     ends quietly with rc 0 (no BrokenPipeError traceback)."""
     import os
     import subprocess
-    import sys
-    from pathlib import Path
+
+    from executables import find_executable
 
     split, p = dataset
-    exe = str(Path(sys.executable).parent / "sc-ros")
+    exe = find_executable("sc-ros")
     r, w = os.pipe()
     os.close(r)  # the reader has already exited: every write fails with EPIPE
     try:

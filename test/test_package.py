@@ -2,11 +2,11 @@
 
 import py_compile
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import yaml
+from executables import find_executable
 
 from sc_ros.pipeline.params import PARAMS, validate
 
@@ -32,9 +32,9 @@ def test_setup_installs_ament_resources_and_entry_points():
         assert needle in text
     cfg = (ROOT / "setup.cfg").read_text()
     assert "$base/lib/sc_ros" in cfg  # where ros2 run looks for executables
-    # The editable venv install put the executables on PATH.
-    bindir = Path(sys.executable).parent
-    assert (bindir / "stereo_centernet_node").exists() and (bindir / "sc-ros").exists()
+    # The install (venv bin/, or lib/sc_ros of a colcon install tree) has the executables.
+    for name in ("stereo_centernet_node", "stereo_centernet_lifecycle_node", "sc-ros"):
+        find_executable(name)
 
 
 def test_params_file_matches_declared_parameters():
@@ -58,7 +58,7 @@ def test_launch_file_compiles():
 
 
 def test_ruff_clean():
-    ruff = Path(sys.executable).parent / "ruff"
+    ruff = find_executable("ruff")
     # Committed Python files (in a checkout); work in progress beside them is not judged.
     files = subprocess.run(["git", "ls-files", "*.py"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     res = subprocess.run([str(ruff), "check", *(files or ["."])], cwd=ROOT, capture_output=True, text=True)

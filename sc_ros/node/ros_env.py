@@ -10,7 +10,17 @@ import random
 import sys
 from pathlib import Path
 
-SHM_PROFILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_localhost_shm.xml"
+from sc_ros.pipeline.resources import package_file
+
+SHM_PROFILE_NAME = "fastdds_localhost_shm.xml"
+
+
+def shm_profile_path() -> Path:
+    """config/fastdds_localhost_shm.xml from the checkout or the install tree's share/sc_ros."""
+    path = package_file("config", SHM_PROFILE_NAME)
+    if path is None:
+        raise FileNotFoundError(f"config/{SHM_PROFILE_NAME} not found in the source tree or share/sc_ros")
+    return path
 
 
 def unique_domain_id() -> int:
@@ -32,7 +42,8 @@ def localhost_env(domain_id: int | None = None, shm_profile: bool = True, base: 
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     env.pop("FASTDDS_DEFAULT_PROFILES_FILE", None)
     if shm_profile:
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(SHM_PROFILE)
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(SHM_PROFILE)
+        profile = str(shm_profile_path())
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = profile
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -53,7 +53,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -65,20 +64,13 @@ from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypo
 from sc_ros.geometry.object3d import Object3D
 from sc_ros.geometry.occlusion import screen_occlusion
 from sc_ros.geometry.solver import solve_boxes
+from sc_ros.pipeline.resources import default_model_path as default_model_path  # the shipped model
 
 ALIGN_MODES = ("none", "all", "screened")
 KEYPOINT_STRATEGIES = ("four", "one", "none", "all_vertices")
 ORIENTATION_MODES = ("solve", "network")
 _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATEGIES,
             "orientation": ORIENTATION_MODES}
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
-DEFAULT_MODEL = "stereo_centernet_r18_synth.pt"
-
-
-def default_model_path() -> Path:
-    """The model shipped in ``models/`` (override with ``SC_ROS_MODEL``)."""
-    env = os.environ.get("SC_ROS_MODEL")
-    return Path(env) if env else MODELS_DIR / DEFAULT_MODEL
 
 
 @dataclasses.dataclass
