@@ -1,7 +1,9 @@
 # Parameters of stereo_centernet_node (ROS 2 params-file format).
 # Usage: stereo_centernet_node --ros-args --params-file config/stereo_centernet.yaml
 # Read-only parameters need a restart; the others apply live (ros2 param set).
-stereo_centernet:
+# "/**" matches any namespace and node name, so the file also applies under a namespace
+# (ros2 launch ... namespace:=stereo) or a renamed node (-r __node:=...).
+/**:
   ros__parameters:
     # Checkpoint file (.pt). Empty: the model shipped in models/. (read-only)
     model_path: ''

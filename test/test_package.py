@@ -39,7 +39,7 @@ def test_setup_installs_ament_resources_and_entry_points():
 
 def test_params_file_matches_declared_parameters():
     doc = yaml.safe_load((ROOT / "config" / "stereo_centernet.yaml").read_text())
-    values = doc["stereo_centernet"]["ros__parameters"]
+    values = doc["/**"]["ros__parameters"]  # any namespace, any node name
     assert set(values) == {p.name for p in PARAMS}
     for p in PARAMS:
         assert values[p.name] == p.default, p.name
