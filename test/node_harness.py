@@ -43,9 +43,9 @@ class NodeProcess:
 
     def __init__(self, env: dict, params: dict, flavour: str = "plain", extra_args: list[str] | None = None):
         if flavour == "plain":
-            cmd = [find_executable("stereo_centernet_node")]
+            cmd = [find_executable("stereo_centernet_node", env)]
         elif flavour == "lifecycle":
-            cmd = [find_executable("stereo_centernet_lifecycle_node")]
+            cmd = [find_executable("stereo_centernet_lifecycle_node", env)]
         else:
             cmd = [sys.executable, str(Path(__file__).resolve().parent / "node_fault_injection.py")]
         cmd += ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={_ros_value(v)}")]
