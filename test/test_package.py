@@ -1,7 +1,9 @@
 """Packaging: a correct ament_python package, parameters file in sync, ruff clean."""
 
+import ast
 import py_compile
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -13,14 +15,36 @@ from sc_ros.pipeline.params import PARAMS, validate
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_package_xml_is_format3_ament_python_with_runtime_deps():
+# Third-party modules the package imports -> the rosdep key that provides them.
+IMPORT_KEYS = {"numpy": "python3-numpy", "cv2": "python3-opencv", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
+               "matplotlib": "python3-matplotlib", "torch": "python3-torch", "rosbags": "python3-rosbags-pip"}
+# Imported but not run dependencies: `sc-ros export` only (requirements.txt has them), and the
+# MCAP chunk codecs that rosbags itself requires.
+NOT_RUN_DEPS = {"onnx", "onnxruntime", "zstandard", "lz4"}
+
+
+def _imported_top_level_modules() -> set[str]:
+    mods = set()
+    for folder in ("sc_ros", "msg_adapters", "launch"):
+        for path in (ROOT / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    mods.update(a.name.split(".")[0] for a in node.names)
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    mods.add(node.module.split(".")[0])
+    return mods - set(sys.stdlib_module_names) - {"sc_ros", "msg_adapters"}
+
+
+def test_package_xml_is_format3_ament_python_and_declares_every_import():
     root = ET.parse(ROOT / "package.xml").getroot()
     assert root.tag == "package" and root.get("format") == "3"
     assert root.findtext("name") == "sc_ros"
     deps = {e.text for e in root.findall("exec_depend")}
-    for d in ("rclpy", "sensor_msgs", "vision_msgs", "visualization_msgs", "geometry_msgs", "std_msgs",
-              "diagnostic_msgs"):
+    for mod in sorted(_imported_top_level_modules() - NOT_RUN_DEPS):
+        assert IMPORT_KEYS.get(mod, mod) in deps, f"package.xml: no exec_depend for import {mod!r}"
+    for d in ("lifecycle_msgs", "std_msgs", "geometry_msgs", "ros2launch"):  # used through rclpy / ros2 launch
         assert d in deps
+    assert "python3-pytest" in {e.text for e in root.findall("test_depend")}
     assert root.find("export/build_type").text == "ament_python"
     assert (ROOT / "resource" / "sc_ros").is_file()
 
@@ -28,7 +52,8 @@ def test_package_xml_is_format3_ament_python_with_runtime_deps():
 def test_setup_installs_ament_resources_and_entry_points():
     text = (ROOT / "setup.py").read_text()
     for needle in ("share/ament_index/resource_index/packages", "resource/", "package.xml", "launch/*.launch.py",
-                   "config", "stereo_centernet_node = sc_ros.node.detector_node:main", "sc-ros = sc_ros.cli:main"):
+                   "config", "models/*.pt", "stereo_centernet_node = sc_ros.node.detector_node:main",
+                   "sc-ros = sc_ros.cli:main", 'extras_require={"test": ["pytest"]}'):
         assert needle in text
     cfg = (ROOT / "setup.cfg").read_text()
     assert "$base/lib/sc_ros" in cfg  # where ros2 run looks for executables
