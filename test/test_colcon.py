@@ -19,7 +19,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from executables import find_executable
 from node_harness import Client, NodeProcess, stereo_frame
 
 from sc_ros.node.ros_env import localhost_env
@@ -47,7 +46,8 @@ def clone_source(dst: Path) -> None:
 
 
 def colcon(ws: Path, env: dict, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    res = subprocess.run([find_executable("colcon", env), *args], cwd=ws, env=env, capture_output=True, text=True,
+    # `python -m colcon`, as the README has it: the venv's interpreter runs setup.py and pytest.
+    res = subprocess.run([sys.executable, "-m", "colcon", *args], cwd=ws, env=env, capture_output=True, text=True,
                          timeout=timeout)
     assert res.returncode == 0, f"colcon {' '.join(args)}:\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}"
     return res
@@ -138,6 +138,7 @@ def test_installed_node_runs_from_the_install_tree(workspace, monkeypatch):
     assert node.proc.returncode == 0, out[-3000:]
 
 
+@pytest.mark.parametrize("workspace", ["plain"], indirect=True)  # its lookups are the plain node's (time)
 def test_installed_lifecycle_node_configures_and_activates(workspace, monkeypatch):
     from lifecycle_msgs.msg import Transition
 
@@ -159,7 +160,7 @@ def test_installed_lifecycle_node_configures_and_activates(workspace, monkeypatc
     assert node.proc.returncode == 0, out[-3000:]
 
 
-@pytest.mark.parametrize("workspace", ["plain"], indirect=True)  # one mode is enough (time)
+@pytest.mark.parametrize("workspace", ["plain"], indirect=True)  # one build is enough (time)
 def test_colcon_test_runs_the_pytest_suite(workspace):
     """``colcon test`` runs pytest (not the unittest fallback) and reports every collected test."""
     ws, env, _ = workspace

@@ -62,6 +62,18 @@ def test_setup_installs_ament_resources_and_entry_points():
         find_executable(name)
 
 
+def _requirement_lines(path: Path) -> list[str]:
+    return [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+
+
+def test_system_install_requirements_pin_what_the_venv_pins():
+    """requirements-jazzy.txt (README's system-ROS venv) = a subset of requirements.txt, same pins."""
+    venv = set(_requirement_lines(ROOT / "requirements.txt"))
+    extra = _requirement_lines(ROOT / "requirements-jazzy.txt")
+    assert {"torch==2.13.0", "rosbags==0.11.9"} <= set(extra)
+    assert [r for r in extra if r not in venv] == []
+
+
 def test_params_file_matches_declared_parameters():
     doc = yaml.safe_load((ROOT / "config" / "stereo_centernet.yaml").read_text())
     values = doc["/**"]["ros__parameters"]  # any namespace, any node name
