@@ -31,10 +31,9 @@ _SKIP_DIRS = {".git", ".venv", "build", "install", "log", "out", "runs", "__pyca
 
 
 def clone_source(dst: Path) -> None:
-    """The working tree as git sees it (tracked and untracked-but-not-ignored files) into ``dst``;
-    outside a git checkout, the tree minus build outputs and the venv."""
-    res = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                         capture_output=True, timeout=60)
+    """The tracked files (as they are in the working tree) into ``dst``, like a clone of this
+    checkout with its uncommitted edits; outside a git checkout, the tree minus build outputs."""
+    res = subprocess.run(["git", "ls-files", "-z", "--cached"], cwd=ROOT, capture_output=True, timeout=60)
     if res.returncode == 0 and res.stdout:
         for rel in res.stdout.decode().split("\0"):
             src = ROOT / rel

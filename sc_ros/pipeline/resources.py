@@ -5,8 +5,9 @@ venv install, or a colcon ``--symlink-install`` whose modules link back into ``s
 them at the repository root. :func:`package_file` looks, in order:
 
 1. in the source checkout the running modules come from (a directory with ``package.xml``);
-2. in the package's share directory through the ament index (``ament_index_python`` where it
-   imports, else the same walk over ``AMENT_PREFIX_PATH`` it does by hand);
+2. in the package's share directory through the ament index: ``ament_index_python`` where it
+   imports, and the walk it does (each ``AMENT_PREFIX_PATH`` entry with the package's marker in
+   ``share/ament_index/resource_index/packages/``) done here, for interpreters without it;
 3. under the prefix these modules are installed in (``<prefix>/lib/pythonX.Y/site-packages``),
    so a plain install tree works even with only ``PYTHONPATH`` set;
 4. under ``sys.prefix`` (a non-editable pip install into a venv puts data files there).
