@@ -102,3 +102,36 @@ def test_bad_parameters():
         StereoSynchronizer(approximate=True, tolerance_s=-1)
     with pytest.raises(KeyError, match="unknown slot"):
         StereoSynchronizer().add("depth", 0, None)
+
+
+def test_a_replayed_stream_resets_the_synchroniser_and_pairs_again():
+    """The same 8 stamps twice (a recording replayed or looped): every set of both passes forms,
+    the jump back is counted once; before the reset the second pass formed 1 set of 8."""
+    base = [5_000 * MS + i * 100 * MS for i in range(8)]
+    sync = StereoSynchronizer(queue_size=5)
+    sets = _feed(sync, _frames({s: base for s in STEREO_SLOTS}) * 2)
+    assert [s.stamp for s in sets] == base + base
+    assert sync.stats.time_jumps == 1 and sync.stats.sets == 16
+    assert sync.stats.unpaired() == {s: 0 for s in STEREO_SLOTS}
+
+
+def test_late_messages_inside_the_window_do_not_reset():
+    sync = StereoSynchronizer(queue_size=5)
+    base = [i * 100 * MS for i in range(10)]
+    _feed(sync, _frames({s: base for s in STEREO_SLOTS}))
+    assert sync.add("left_image", base[6], None) == [] and sync.stats.late == 1  # 0.3 s old: late
+    assert sync.stats.time_jumps == 0
+    sync.add("left_image", base[9] - 2_000 * MS, None)  # 2 s back: more than 5 periods and 1 s
+    assert sync.stats.time_jumps == 1
+
+
+def test_unpaired_counts_every_message_in_no_set():
+    """Left/right 50 us apart under exact sync: all 24 messages are unpaired, in messages, per
+    slot (dropped or still queued), and no set is lost twice in the set count."""
+    base = [i * 100 * MS for i in range(6)]
+    right = [t + 50_000 for t in base]
+    sync = StereoSynchronizer()
+    assert _feed(sync, _frames({"left_image": base, "left_info": base, "right_image": right,
+                                "right_info": right})) == []
+    assert sync.stats.unpaired() == {s: 6 for s in STEREO_SLOTS}
+    assert sum(sync.stats.unpaired().values()) == 24

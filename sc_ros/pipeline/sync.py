@@ -20,6 +20,18 @@ names may be given). Parameter names follow ``stereo_image_proc``: ``queue_size`
 When a set is emitted, every queued message older than the set's member in its slot is
 dropped and counted (per slot). A message older than the last emitted set is counted
 as late and dropped. Each slot keeps at most ``queue_size`` messages (oldest dropped).
+
+Jumps back in time: a message whose stamp is older than the newest stamp seen by more
+than the sync window (:meth:`StereoSynchronizer.window_ns`: ``queue_size`` frame periods
+plus the tolerance; 1 s until a period is known) cannot be late traffic: the stream restarted (a
+recording looped or replayed again, a simulation reset). The synchroniser then resets:
+its queues are emptied (those messages counted as dropped), the last-set stamp forgotten,
+and ``stats.time_jumps`` counts it, as ROS time-jump handling clears time-indexed buffers.
+Without it every set older than the newest one ever formed is dropped for good.
+``reset`` does the same on request (a ``/clock`` jump back).
+
+Counts (``stats``) are in one unit each: ``sets`` in stereo sets, ``received``,
+``dropped`` and :meth:`SyncStats.unpaired` in messages per slot.
 """
 
 from __future__ import annotations
@@ -32,15 +44,32 @@ from typing import Any
 STEREO_SLOTS = ("left_image", "left_info", "right_image", "right_info")
 
 
+UNKNOWN_PERIOD_WINDOW_NS = 1_000_000_000
+
+
 @dataclass
 class SyncStats:
+    """``sets``: stereo sets formed; ``received`` / ``dropped``: messages per slot; ``late``:
+    messages older than the last set; ``time_jumps``: resets after a jump back in time."""
+
     sets: int = 0
     dropped: dict[str, int] = field(default_factory=dict)
+    received: dict[str, int] = field(default_factory=dict)
     late: int = 0
+    time_jumps: int = 0
 
     @property
     def dropped_total(self) -> int:
         return sum(self.dropped.values())
+
+    def unpaired(self) -> dict[str, int]:
+        """Messages per slot that are in no set: dropped, or still queued (never completed)."""
+        return {s: n - self.sets for s, n in self.received.items()}
+
+    def sets_lost(self) -> int:
+        """Sets that could not form, in sets: the most messages dropped on any one slot (a set
+        missing one message leaves one unpaired message on each of the other slots)."""
+        return max(self.dropped.values(), default=0)
 
 
 @dataclass
@@ -69,19 +98,54 @@ class StereoSynchronizer:
         self._q: dict[str, list[tuple[int, int, Any]]] = {s: [] for s in self.slots}
         self._seq = 0  # tie-breaker keeps insertion order for equal stamps
         self._last = None  # stamp of the first slot in the last emitted set
-        self.stats = SyncStats(dropped={s: 0 for s in self.slots})
+        self._newest = None  # newest stamp seen on any slot
+        self._period: dict[str, int] = {}  # last stamp interval per slot (ns), for the jump window
+        self._prev: dict[str, int] = {}
+        self.stats = SyncStats(dropped={s: 0 for s in self.slots}, received={s: 0 for s in self.slots})
+
+    def window_ns(self) -> int:
+        """How far back a stamp may lie behind the newest one and still be late traffic:
+        ``queue_size`` periods of the slowest slot plus the tolerance (older messages could
+        not pair anyway: their partners have left the queues); 1 s before any period is known.
+        A recording shorter than the window replays without a reset (its first sets are late)."""
+        period = max(self._period.values(), default=0)
+        if period == 0:
+            return UNKNOWN_PERIOD_WINDOW_NS + self.tolerance_ns
+        return self.queue_size * period + self.tolerance_ns
+
+    def reset(self) -> int:
+        """Forget everything queued and the last set (counted as a time jump); returns the
+        number of queued messages discarded."""
+        n = 0
+        for slot, q in self._q.items():
+            self.stats.dropped[slot] += len(q)
+            n += len(q)
+            q.clear()
+        self._last = self._newest = None
+        self._prev.clear()
+        self.stats.time_jumps += 1
+        return n
 
     def add(self, slot: str, stamp_ns: int, msg: Any) -> list[SyncedSet]:
         """Queue one message; return the sets it completes (oldest first)."""
         if slot not in self._q:
             raise KeyError(f"unknown slot {slot!r} (slots: {', '.join(self.slots)})")
+        stamp_ns = int(stamp_ns)
+        if self._newest is not None and stamp_ns < self._newest - self.window_ns():
+            self.reset()
+        self.stats.received[slot] += 1
+        prev = self._prev.get(slot)
+        if prev is not None and stamp_ns > prev:
+            self._period[slot] = stamp_ns - prev
+        self._prev[slot] = stamp_ns if prev is None else max(prev, stamp_ns)
+        self._newest = stamp_ns if self._newest is None else max(self._newest, stamp_ns)
         if self._last is not None and stamp_ns < self._last - (self.tolerance_ns if self.approximate else 0):
             self.stats.late += 1
             self.stats.dropped[slot] += 1
             return []
         q = self._q[slot]
         self._seq += 1
-        bisect.insort(q, (int(stamp_ns), self._seq, msg))
+        bisect.insort(q, (stamp_ns, self._seq, msg))
         while len(q) > self.queue_size:
             q.pop(0)
             self.stats.dropped[slot] += 1
