@@ -29,8 +29,10 @@ stereo_centernet:
     align_search_px: 4.0
     # Alignment coarse disparity step in pixels.
     align_search_step_px: 0.75
-    # Classes to publish (a subset of the model's classes).
+    # Classes to publish; names the model does not have are ignored (with a warning unless default).
     class_names: [Car, Pedestrian, Cyclist]
+    # Farthest published detection in metres (camera z); 0 = the depth range of the model's training data.
+    max_depth: 0.0
     # Lifetime of published markers in seconds (0 = forever).
     marker_lifetime: 0.5
     # Render ~/debug_image while someone subscribes.
@@ -43,6 +45,10 @@ stereo_centernet:
     approximate_sync_tolerance_seconds: 0.0
     # Subscribe with the system default QoS instead of sensor-data QoS. (read-only)
     use_system_default_qos: false
+    # Input QoS reliability: auto (match the publishers: reliable if they all are), best_effort, reliable. (read-only)
+    input_reliability: auto
+    # Image input: raw (sensor_msgs/Image) or compressed (CompressedImage on <image topic>/compressed). (read-only)
+    image_transport: raw
     # Seconds without CameraInfo (while images arrive) before it is reported.
     camera_info_timeout: 2.0
     # Seconds between /diagnostics messages. (read-only)

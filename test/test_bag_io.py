@@ -8,15 +8,18 @@ import pytest
 
 from msg_adapters import RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import camera_infos_from_stereo
-from msg_adapters.image import array_to_image
+from msg_adapters.image import array_to_image, rgb_to_compressed
 from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
 from sc_ros.bag.tools import BagSettings, info, resolve_topics, stereo_sets
 from sc_ros.bag.topics import PRESETS
 from sc_ros.geometry.camera import kitti_like_camera
 
 
-def write_stereo_bag(path: Path, frames: int = 6, w: int = 96, h: int = 32, topics=None, skip_right=()):
-    """A tiny stereo recording: random images, KITTI-like calibration scaled to w x h, 10 Hz."""
+def write_stereo_bag(path: Path, frames: int = 6, w: int = 96, h: int = 32, topics=None, skip_right=(),
+                     right_offset_ns: int = 0, extra=None, compressed: bool = False):
+    """A tiny stereo recording: random images, KITTI-like calibration scaled to w x h, 10 Hz.
+    ``right_offset_ns`` shifts the right camera's stamps; ``extra(writer, factory, i, t)`` may
+    write more topics per frame; ``compressed``: JPEG CompressedImage on ``<image>/compressed``."""
     topics = topics or PRESETS["default"]
     store = jazzy_typestore()
     f = RosbagsFactory(store)
@@ -27,15 +30,23 @@ def write_stereo_bag(path: Path, frames: int = 6, w: int = 96, h: int = 32, topi
         t = 1_700_000_000_000_000_000 + i * 100_000_000
         stamp = f.new("builtin_interfaces/msg/Time", sec=t // 10**9, nanosec=t % 10**9)
         hl = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="left_optical")
-        hr = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="right_optical")
+        tr = t + right_offset_ns
+        stamp_r = f.new("builtin_interfaces/msg/Time", sec=tr // 10**9, nanosec=tr % 10**9)
+        hr = f.new("std_msgs/msg/Header", stamp=stamp_r, frame_id="right_optical")
         li, ri = camera_infos_from_stereo(cam, hl, hr, factory=f)
         wr.write(topics["left_info"], "sensor_msgs/msg/CameraInfo", t, li)
         wr.write(topics["right_info"], "sensor_msgs/msg/CameraInfo", t, ri)
-        wr.write(topics["left_image"], "sensor_msgs/msg/Image", t + 1000,
-                 array_to_image(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), "bgr8", hl, f))
-        if i not in skip_right:
-            wr.write(topics["right_image"], "sensor_msgs/msg/Image", t + 2000,
-                     array_to_image(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), "bgr8", hr, f))
+        for side, hdr, dt in (("left", hl, 1000), ("right", hr, 2000)):
+            img = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+            if side == "right" and i in skip_right:
+                continue
+            if compressed:
+                wr.write(topics[f"{side}_image"] + "/compressed", "sensor_msgs/msg/CompressedImage", t + dt,
+                         rgb_to_compressed(img, "jpeg", hdr, factory=f))
+            else:
+                wr.write(topics[f"{side}_image"], "sensor_msgs/msg/Image", t + dt, array_to_image(img, "bgr8", hdr, f))
+        if extra is not None:
+            extra(wr, f, i, t)
     return wr.close()
 
 

@@ -204,7 +204,7 @@ def test_flooding_keeps_latency_bounded_and_counts_drops(tmp_path):
         client.spin_until(lambda: False, 3.0)
         lat = [(t - (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)) / 1e9
                for m, t in zip(client.det3d, client.det3d_times)]
-        assert len(lat) >= 3, node.output()[-2000:]
+        assert len(lat) >= 3, (client.last_diag_values(), node.output()[-2000:])
         diag = client.last_diag_values()
         proc_s = float(diag["processing_ms_mean"]) / 1e3
         assert int(diag["frames_dropped_busy"]) + int(diag["frames_dropped_sync"]) > 0

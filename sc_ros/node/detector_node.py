@@ -10,7 +10,16 @@ Threading: subscription callbacks only feed the synchroniser; a worker thread ru
 detector on the newest synchronised set. A set that arrives while the worker is busy
 replaces the waiting one (the replaced set is counted as dropped), so latency stays
 bounded when input outpaces the model. Bad input never kills the node: each problem is
-logged (throttled), counted by kind in diagnostics, and the frame is skipped.
+logged (throttled per kind), counted by kind in diagnostics, and the frame is skipped.
+
+Input robustness (subscription side): ``image_transport`` raw | compressed (CompressedImage
+on ``<image topic>/compressed``, image_transport's naming); ``input_reliability`` auto
+subscribes best effort and switches a topic to reliable once every publisher on it is
+reliable (a best-effort reader of a reliable writer gets no retransmission, and Fast DDS's
+default transport loses fragments of large images); a jump back in time (message stamps
+or ``/clock``) resets the synchroniser; input loss the node can see (DDS lost-sample
+events, images missing while CameraInfo arrives) and publishers of the wrong type are
+reported in diagnostics with a hint.
 """
 
 from __future__ import annotations
@@ -26,20 +35,31 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from vision_msgs.msg import Detection2DArray, Detection3DArray, LabelInfo
 from visualization_msgs.msg import MarkerArray
 
 from msg_adapters import AdapterError
 from msg_adapters.camera_info import StereoCameraCache
 from msg_adapters.detections import label_info, to_detection2d_array, to_detection3d_array, to_marker_array
-from msg_adapters.image import array_to_image, image_to_rgb
+from msg_adapters.image import array_to_image, compressed_to_rgb, image_to_rgb
+from sc_ros.pipeline.output_filter import effective_max_depth, keep, published_classes
 from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
 from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
+
+INPUTS = (("left_image", "left/image_rect"), ("right_image", "right/image_rect"),
+          ("left_info", "left/camera_info"), ("right_info", "right/camera_info"))
+LOG_THROTTLE_S = 5.0  # per kind of problem
+LOSS_HINT = ("large images over Fast DDS's default transport lose fragments under best-effort QoS: publish "
+             "reliable (input_reliability auto follows) or use config/fastdds_localhost_shm.xml on both sides "
+             "(README, 'DDS on one machine')")
 
 
 def _stamp_ns(header: Any) -> int:
@@ -60,6 +80,16 @@ class _Rate:
         while self.t and now - self.t[0] > self.window:
             self.t.popleft()
         return len(self.t) / self.window
+
+
+def _to_rgb(msg: Any):
+    """Image or CompressedImage -> H x W x 3 uint8 RGB."""
+    return compressed_to_rgb(msg) if isinstance(msg, CompressedImage) else image_to_rgb(msg)
+
+
+def _type_name(cls: type) -> str:
+    """'sensor_msgs/msg/Image' for a message class (the graph's spelling)."""
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
 
 
 def _descriptor(p) -> ParameterDescriptor:
@@ -97,7 +127,13 @@ class StereoCenterNetCore:
         self.subs: list = []
         self.pubs: dict[str, Any] = {}
         self._diag_timer = None
+        self._qos_timer = None
+        self._jump_cb = None
         self._started = time.monotonic()
+        self._log_t: dict[str, float] = {}
+        self._log_skipped: collections.Counter[str] = collections.Counter()
+        self.classes: list[str] = []
+        self.max_depth = float("inf")
         self._reset_stats()
 
     # ---- statistics -------------------------------------------------------------------
@@ -112,11 +148,29 @@ class StereoCenterNetCore:
         self.last_image_time = {"left": 0.0, "right": 0.0}
         self.last_info_time = {"left": 0.0, "right": 0.0}
         self._cameras = StereoCameraCache()
+        self.lost: collections.Counter[str] = collections.Counter()  # DDS lost-sample events, messages
+        self.images_missing = {"left": 0, "right": 0}
+        self._info_stamps = {"left": collections.deque(maxlen=64), "right": collections.deque(maxlen=64)}
+        self._image_stamps = {"left": collections.deque(maxlen=64), "right": collections.deque(maxlen=64)}
+        self._paired_once = {"left": False, "right": False}
+        self._topic_problems: set[tuple[str, str]] = set()
+        self._jumps_logged = 0
 
-    def _bad_input(self, kind: str, message: str) -> None:
+    def _log_throttled(self, kind: str, text: str) -> None:
+        """A warning at most every LOG_THROTTLE_S per kind, saying how many were held back
+        (rclpy's throttle is per call site, so different problems would hide each other)."""
+        now = time.monotonic()
+        if now - self._log_t.get(kind, -1e9) < LOG_THROTTLE_S:
+            self._log_skipped[kind] += 1
+            return
+        held = self._log_skipped.pop(kind, 0)
+        self._log_t[kind] = now
+        self.log.warning(text + (f" ({held} more since the last {kind} message)" if held else ""))
+
+    def _bad_input(self, kind: str, message: str, verb: str = "skipping frame") -> None:
         self.bad[kind] += 1
         self.last_error = f"{kind}: {message}"
-        self.log.warning(f"skipping frame: {kind}: {message}", throttle_duration_sec=5.0)
+        self._log_throttled(kind, f"{verb}: {kind}: {message}")
 
     # ---- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -127,6 +181,8 @@ class StereoCenterNetCore:
         for prm in params:
             if prm.name in BY_NAME:
                 self.p[prm.name] = prm.value
+        if self.detector is not None and any(prm.name in ("class_names", "max_depth") for prm in params):
+            self._resolve_outputs()
         opts = {k: self.p[k] for k in DETECTOR_OPTIONS}
         det = self.detector
         if det is not None:
@@ -147,6 +203,21 @@ class StereoCenterNetCore:
         else:
             self.detector = self._detector_factory(self.p)
         self.log.info(f"model loaded: classes {', '.join(self.detector.class_names)}")
+        self._resolve_outputs()
+
+    def _resolve_outputs(self) -> None:
+        """Published classes (class_names limited to the model's) and the depth limit."""
+        det = self.detector
+        self.classes, unknown = published_classes(self.p["class_names"], det.class_names)
+        if unknown and list(self.p["class_names"]) != list(BY_NAME["class_names"].default):
+            self.log.warning(f"class_names: {', '.join(unknown)} not among the model's classes "
+                             f"({', '.join(det.class_names)}); ignored")
+        if not self.classes:
+            self.log.warning(f"class_names {list(self.p['class_names'])} names none of the model's classes "
+                             f"({', '.join(det.class_names)}): nothing will be published")
+        self.max_depth, source = effective_max_depth(self.p["max_depth"], getattr(det, "meta", {}) or {})
+        self.log.info(f"publishing {', '.join(self.classes) or 'no classes'} up to "
+                      f"{self.max_depth:.1f} m ({source})")
 
     def free_model(self) -> None:
         if self.detector is not None:
@@ -158,15 +229,28 @@ class StereoCenterNetCore:
         n = self.node
         self._reset_stats()
         self._started = time.monotonic()
-        qos = QoSProfile(depth=self.p["queue_size"]) if self.p["use_system_default_qos"] else qos_profile_sensor_data
         self.sync = StereoSynchronizer(self.p["queue_size"], self.p["approximate_sync"],
                                        self.p["approximate_sync_tolerance_seconds"])
-        self.subs = [
-            n.create_subscription(Image, "left/image_rect", lambda m: self._on_image("left", m), qos),
-            n.create_subscription(Image, "right/image_rect", lambda m: self._on_image("right", m), qos),
-            n.create_subscription(CameraInfo, "left/camera_info", lambda m: self._on_info("left", m), qos),
-            n.create_subscription(CameraInfo, "right/camera_info", lambda m: self._on_info("right", m), qos),
-        ]
+        compressed = self.p["image_transport"] == "compressed"
+        self.topics: dict[str, tuple[str, type]] = {}
+        for slot, name in INPUTS:
+            topic = n.resolve_topic_name(name)
+            if slot.endswith("image") and compressed:
+                topic, cls = topic + "/compressed", CompressedImage  # image_transport's naming
+            else:
+                cls = Image if slot.endswith("image") else CameraInfo
+            self.topics[slot] = (topic, cls)
+        rel = self.p["input_reliability"]
+        start_reliable = rel == "reliable" or (rel == "auto" and self.p["use_system_default_qos"])
+        self.sub_by_slot: dict[str, Any] = {}
+        self.reliable: dict[str, bool] = {}
+        for slot in self.topics:
+            self._subscribe(slot, start_reliable)
+        if rel == "auto":
+            self._qos_timer = n.create_timer(0.25, self._match_publishers_qos)
+        self._jump_cb = n.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
+            post_callback=self._on_clock_jump)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {
@@ -185,6 +269,66 @@ class StereoCenterNetCore:
         self._worker = threading.Thread(target=self._work, name="stereo_centernet_worker", daemon=True)
         self._worker.start()
 
+    def _subscribe(self, slot: str, reliable: bool) -> None:
+        """(Re)create the subscription of one input slot with the given reliability."""
+        n = self.node
+        old = self.sub_by_slot.pop(slot, None)
+        if old is not None:
+            n.destroy_subscription(old)
+            self.subs.remove(old)
+        topic, cls = self.topics[slot]
+        if reliable:
+            qos = QoSProfile(depth=max(self.p["queue_size"], 10), reliability=ReliabilityPolicy.RELIABLE)
+        elif self.p["use_system_default_qos"]:
+            qos = QoSProfile(depth=self.p["queue_size"])
+        else:
+            qos = qos_profile_sensor_data
+        side = slot.split("_")[0]
+        cb = (lambda m: self._on_image(side, m)) if slot.endswith("image") else (lambda m: self._on_info(side, m))
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda st: self._on_lost(slot, st.total_count_change),
+            incompatible_type=lambda st: self._topic_problem(
+                slot, "topic_type", f"{topic}: a publisher offers a type other than {_type_name(cls)}"))
+        sub = n.create_subscription(cls, topic, cb, qos, event_callbacks=events)
+        self.sub_by_slot[slot] = sub
+        self.subs.append(sub)
+        self.reliable[slot] = reliable
+
+    def _match_publishers_qos(self) -> None:
+        """input_reliability auto: reliable once every publisher of a topic is reliable."""
+        for slot, (topic, _) in self.topics.items():
+            pubs = self.node.get_publishers_info_by_topic(topic)
+            if not pubs:
+                continue
+            want = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+            if want != self.reliable[slot]:
+                self.log.info(f"{topic}: {len(pubs)} publisher(s), {'all' if want else 'not all'} reliable: "
+                              f"subscribing {'reliable' if want else 'best effort'} (input_reliability auto)")
+                self._subscribe(slot, want)
+
+    def _on_lost(self, slot: str, count: int) -> None:
+        self.lost[slot] += int(count)
+        self._log_throttled(f"input_lost.{slot}", f"DDS reports {self.lost[slot]} {self.topics[slot][0]} "
+                                                  f"message(s) lost: {LOSS_HINT}")
+
+    def _topic_problem(self, slot: str, kind: str, message: str) -> None:
+        if (slot, message) in self._topic_problems:
+            return
+        self._topic_problems.add((slot, message))
+        self._bad_input(kind, message, verb="input problem")
+
+    def _on_clock_jump(self, jump) -> None:
+        # Reset unless the stamps already did (the first message of a replayed pass may
+        # arrive before its /clock): the queues then hold the new pass.
+        if jump.delta.nanoseconds < 0 and self.sync.reset_if_ahead_of(self.node.get_clock().now().nanoseconds):
+            self._time_jump(f"/clock jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s")
+
+    def _time_jump(self, why: str) -> None:
+        """Log a synchroniser reset (counted by the synchroniser)."""
+        self._jumps_logged = self.sync.stats.time_jumps
+        self.log.warning(f"time jump: {why}; synchroniser reset (recording replayed or restarted, or a "
+                         f"simulation reset), {self.sync.stats.time_jumps} so far")
+
     def stop(self) -> None:
         with self._lock:
             self._running = False
@@ -197,9 +341,14 @@ class StereoCenterNetCore:
         for s in self.subs:
             n.destroy_subscription(s)
         self.subs = []
-        if self._diag_timer is not None:
-            n.destroy_timer(self._diag_timer)
-            self._diag_timer = None
+        self.sub_by_slot = {}
+        for attr in ("_diag_timer", "_qos_timer"):
+            if getattr(self, attr) is not None:
+                n.destroy_timer(getattr(self, attr))
+                setattr(self, attr, None)
+        if self._jump_cb is not None:
+            self._jump_cb.unregister()
+            self._jump_cb = None
         for p in self.pubs.values():
             n.destroy_publisher(p)
         self.pubs = {}
@@ -210,14 +359,21 @@ class StereoCenterNetCore:
         self.last_image_time[side] = now
         if side == "left":
             self.in_rate.tick(now)
+        self._image_stamps[side].append(_stamp_ns(msg.header))
         self._offer(f"{side}_image", msg)
 
     def _on_info(self, side: str, msg: CameraInfo) -> None:
         self.last_info_time[side] = time.monotonic()
+        self._info_stamps[side].append(_stamp_ns(msg.header))
         self._offer(f"{side}_info", msg)
 
     def _offer(self, slot: str, msg: Any) -> None:
-        for s in self.sync.add(slot, _stamp_ns(msg.header), msg):
+        stamp = _stamp_ns(msg.header)
+        sets = self.sync.add(slot, stamp, msg)
+        if self.sync.stats.time_jumps != self._jumps_logged:
+            self._time_jump(f"{self.topics[slot][0]} stamp {stamp / 1e9:.3f} s is older than the newest by more "
+                            f"than the sync window")
+        for s in sets:
             with self._lock:
                 if self._pending is not None:
                     self.worker_dropped += 1  # superseded before the worker got to it
@@ -249,7 +405,7 @@ class StereoCenterNetCore:
                                                      f"{side} camera_info frame_id {info.header.frame_id!r}")
                 return
         try:
-            left, right = image_to_rgb(li_img), image_to_rgb(ri_img)
+            left, right = _to_rgb(li_img), _to_rgb(ri_img)
         except AdapterError as exc:
             self._bad_input("image", str(exc))
             return
@@ -272,8 +428,7 @@ class StereoCenterNetCore:
         t1 = time.perf_counter()
         objects = det.detect(left, right, camera)
         t2 = time.perf_counter()
-        wanted = set(self.p["class_names"])
-        objects = [o for o in objects if o.cls in wanted]
+        objects = keep(objects, self.classes, self.max_depth)
         header = li_img.header
         self.pubs["det3d"].publish(to_detection3d_array(objects, header))
         self.pubs["det2d"].publish(to_detection2d_array(objects, header))
@@ -296,9 +451,57 @@ class StereoCenterNetCore:
                 self._bad_input("camera_info_missing", f"no {side}/camera_info for {timeout:.1f} s while "
                                                        f"{side} images arrive")
 
+    def _check_images_missing(self) -> None:
+        """Images missing while CameraInfo arrives: a CameraInfo stamp older than the newest image
+        of its side that no image had (counted once the side's images and infos have shared a
+        stamp, so rigs whose infos carry other stamps are not misjudged)."""
+        for side in ("left", "right"):
+            imgs, infos = self._image_stamps[side], self._info_stamps[side]
+            if not imgs:
+                continue
+            seen, newest = set(imgs), max(imgs)
+            keep_, missing = [], 0
+            for t in infos:
+                if t in seen:
+                    self._paired_once[side] = True
+                elif t < newest and self._paired_once[side]:
+                    missing += 1
+                    continue
+                if t >= newest:
+                    keep_.append(t)
+            infos.clear()
+            infos.extend(keep_)
+            if missing:
+                self.images_missing[side] += missing
+                self._log_throttled(f"images_missing.{side}", f"{self.images_missing[side]} {side} image(s) "
+                                    f"missing while {side} camera_info arrived: {LOSS_HINT}")
+
+    def _check_topics(self) -> None:
+        """Publishers of an unexpected type on an input topic, or images only on the other
+        transport (no image for ``camera_info_timeout`` while ``<image>/compressed`` or the raw
+        topic has publishers)."""
+        n = self.node
+        for slot, (topic, cls) in self.topics.items():
+            want = _type_name(cls)
+            for info in n.get_publishers_info_by_topic(topic):
+                if info.topic_type != want:
+                    self._topic_problem(slot, "topic_type", f"{topic} has a publisher of {info.topic_type} "
+                                                            f"({info.node_name}), expected {want}")
+            side = slot.split("_")[0]
+            idle = time.monotonic() - (self.last_image_time[side] or self._started) > self.p["camera_info_timeout"]
+            if slot.endswith("image") and idle:
+                raw = n.resolve_topic_name(dict(INPUTS)[slot])
+                other = raw if self.p["image_transport"] == "compressed" else raw + "/compressed"
+                if n.get_publishers_info_by_topic(other):
+                    mode = "raw" if self.p["image_transport"] == "compressed" else "compressed"
+                    self._topic_problem(slot, "image_transport", f"nothing arrives on {topic} but {other} has "
+                                                                 f"publishers: set image_transport: {mode}")
+
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         self._check_camera_info(now)
+        self._check_images_missing()
+        self._check_topics()
         proc = sorted(self.proc_ms)
         pipe = sorted(self.pipe_ms)
 
@@ -306,10 +509,16 @@ class StereoCenterNetCore:
             return v[min(len(v) - 1, int(q * (len(v) - 1) + 0.5))] if v else 0.0
 
         p95 = pct(proc, 0.95)
-        dropped = self.worker_dropped + self.sync.stats.dropped_total
+        st_sync = self.sync.stats
+        sync_lost = st_sync.sets_lost()
         level, msg = DiagnosticStatus.OK, "ok"
         if p95 > self.p["diag_warn_processing_ms"]:
             level, msg = DiagnosticStatus.WARN, f"slow: p95 processing {p95:.0f} ms"
+        loss = {f"lost {k}": v for k, v in self.lost.items() if v}
+        loss.update({f"{s} images missing": v for s, v in self.images_missing.items() if v})
+        if loss:
+            level, msg = DiagnosticStatus.WARN, f"input loss ({', '.join(f'{k}: {v}' for k, v in loss.items())}): " \
+                                                f"{LOSS_HINT}"
         if sum(self.bad.values()):
             level, msg = DiagnosticStatus.WARN, f"bad inputs: {dict(self.bad)}"
         if p95 > self.p["diag_error_processing_ms"] or self.bad.get("camera_info_missing"):
@@ -321,11 +530,20 @@ class StereoCenterNetCore:
             "processing_ms_p95": f"{p95:.2f}",
             "pipeline_ms_median": f"{pct(pipe, 0.5):.2f}",
             "frames_out": str(self.frames_out),
-            "frames_dropped": str(dropped),
+            "frames_dropped": str(self.worker_dropped + sync_lost),
             "frames_dropped_busy": str(self.worker_dropped),
-            "frames_dropped_sync": str(self.sync.stats.dropped_total),
+            "frames_dropped_sync": str(sync_lost),
+            "time_jumps": str(st_sync.time_jumps),
             "last_error": self.last_error,
         }
+        for slot, count in st_sync.unpaired().items():
+            values[f"messages_unpaired.{slot}"] = str(count)
+        for slot in self.topics:
+            values[f"messages_lost.{slot}"] = str(self.lost.get(slot, 0))
+        for side, count in self.images_missing.items():
+            values[f"images_missing.{side}"] = str(count)
+        for slot, rel in self.reliable.items():
+            values[f"qos.{slot}"] = "reliable" if rel else "best_effort"
         for kind, count in sorted(self.bad.items()):
             values[f"bad_input.{kind}"] = str(count)
         st = DiagnosticStatus(level=level, name=f"{self.node.get_fully_qualified_name()}: stereo detector",
@@ -386,6 +604,9 @@ class StereoCenterNetLifecycleNode(LifecycleNode):
 
 def _spin(make_node, argv: list[str] | None) -> int:
     argv = sys.argv if argv is None else argv
+    from sc_ros.pipeline.dds_profile import apply_default_dds_profile
+
+    profile = apply_default_dds_profile()
     rclpy.init(args=argv)
     prog = argv[0] if argv else "stereo_centernet_node"
     argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0]).parse_args(
@@ -397,6 +618,9 @@ def _spin(make_node, argv: list[str] | None) -> int:
         print(f"{prog}: fatal: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 1
+    if profile:
+        node.get_logger().info(f"DDS: Fast DDS profile {profile} (shared memory for large images; "
+                               f"SC_ROS_DDS_PROFILE=none or your own FASTRTPS_DEFAULT_PROFILES_FILE to change)")
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:

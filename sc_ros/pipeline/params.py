@@ -11,6 +11,9 @@ from typing import Any
 
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
+INPUT_RELIABILITY = ("auto", "best_effort", "reliable")
+IMAGE_TRANSPORTS = ("raw", "compressed")
+
 
 @dataclass(frozen=True)
 class Param:
@@ -42,7 +45,10 @@ PARAMS: tuple[Param, ...] = (
     Param("align_search_px", 4.0, "Alignment search half-range in disparity pixels.", range=(0.5, 30.0)),
     Param("align_search_step_px", 0.75, "Alignment coarse disparity step in pixels.", range=(0.05, 5.0)),
     Param("class_names", ["Car", "Pedestrian", "Cyclist"],
-          "Classes to publish (a subset of the model's classes)."),
+          "Classes to publish; names the model does not have are ignored (with a warning unless default)."),
+    Param("max_depth", 0.0,
+          "Farthest published detection in metres (camera z); 0 = the depth range of the model's training data.",
+          range=(0.0, 1000.0)),
     Param("marker_lifetime", 0.5, "Lifetime of published markers in seconds (0 = forever).", range=(0.0, 60.0)),
     Param("publish_debug_image", True, "Render ~/debug_image while someone subscribes."),
     Param("queue_size", 5, "Synchroniser queue length per input topic.", read_only=True, range=(1, 100)),
@@ -51,6 +57,12 @@ PARAMS: tuple[Param, ...] = (
           "Largest stamp spread in an approximate set (0 = no limit).", read_only=True, range=(0.0, 10.0)),
     Param("use_system_default_qos", False, "Subscribe with the system default QoS instead of sensor-data QoS.",
           read_only=True),
+    Param("input_reliability", "auto",
+          "Input QoS reliability: auto (match the publishers: reliable if they all are), best_effort, reliable.",
+          read_only=True, choices=INPUT_RELIABILITY),
+    Param("image_transport", "raw",
+          "Image input: raw (sensor_msgs/Image) or compressed (CompressedImage on <image topic>/compressed).",
+          read_only=True, choices=IMAGE_TRANSPORTS),
     Param("camera_info_timeout", 2.0, "Seconds without CameraInfo (while images arrive) before it is reported.",
           range=(0.1, 600.0)),
     Param("diagnostics_period", 1.0, "Seconds between /diagnostics messages.", read_only=True, range=(0.1, 60.0)),
