@@ -30,6 +30,7 @@ class TopicInfo:
     count: int
     msgdef: str = ""
     rihs01: str = ""
+    qos: list = field(default_factory=list)  # offered_qos_profiles (rosbags Qos), as recorded
 
 
 @dataclass
@@ -105,7 +106,8 @@ class BagReader:
         if self._reader is not None:
             out = {}
             for c in self._reader.connections:
-                t = out.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, c.msgdef.data, c.digest))
+                qos = list(getattr(c.ext, "offered_qos_profiles", None) or [])
+                t = out.setdefault(c.topic, TopicInfo(c.topic, c.msgtype, 0, c.msgdef.data, c.digest, qos))
                 t.count += c.msgcount
             return out
         out: dict[str, TopicInfo] = {}
@@ -278,18 +280,21 @@ class AtomicBagWriter:
         self.conns: dict[str, object] = {}
         self.counts: dict[str, int] = {}
 
-    def connection(self, topic: str, msgtype: str, msgdef: str = "", rihs01: str = ""):
+    def connection(self, topic: str, msgtype: str, msgdef: str = "", rihs01: str = "", qos=()):
+        """The topic's connection, created on first use (``qos``: offered_qos_profiles to record)."""
         if topic not in self.conns:
             if msgdef and rihs01:
-                self.conns[topic] = self.writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01)
+                self.conns[topic] = self.writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01,
+                                                               offered_qos_profiles=list(qos))
             else:
-                self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store)
+                self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.store,
+                                                               offered_qos_profiles=list(qos))
             self.counts[topic] = 0
         return self.conns[topic]
 
     def write_raw(self, topic: str, msgtype: str, log_time: int, data: bytes, msgdef: str = "",
-                  rihs01: str = "") -> None:
-        self.writer.write(self.connection(topic, msgtype, msgdef, rihs01), log_time, data)
+                  rihs01: str = "", qos=()) -> None:
+        self.writer.write(self.connection(topic, msgtype, msgdef, rihs01, qos), log_time, data)
         self.counts[topic] += 1
 
     def write(self, topic: str, msgtype: str, log_time: int, msg) -> None:

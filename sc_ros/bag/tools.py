@@ -1,13 +1,16 @@
 """``sc-ros bag``: inspect, process offline, replay and synthesise stereo recordings.
 
 - ``info BAG``: topics, types, counts, duration, and the stereo sets the current topic
-  and sync settings form.
+  and sync settings form, with pairing statistics (:func:`pairing_report`).
 - ``process IN OUT``: detections for every stereo set, written to an MCAP rosbag2 (no ROS
   runtime: rosbags + mcap). Output topics mirror the live node in the root namespace:
   ``/detections_3d``, ``/stereo_centernet/markers``, ``/stereo_centernet/detections_2d``;
-  input topics are copied unless ``--no-copy-inputs``. The output is written under a
-  temporary name and moved into place when finalised (also on Ctrl-C / SIGTERM).
-- ``replay BAG``: publishes the recording (raw CDR) with its recorded timing through rclpy.
+  input topics are copied unless ``--no-copy-inputs``, every other topic (``/tf_static``,
+  ground truth, ...) unless ``--no-copy-other``, with their log times, types and recorded
+  QoS profiles. The output is written under a temporary name and moved into place when
+  finalised (also on Ctrl-C / SIGTERM).
+- ``replay BAG``: publishes the recording (raw CDR) with its recorded timing through rclpy;
+  Ctrl-C prints what was published and exits 130.
 - ``make-demo OUT``: a synthetic stereo recording with ground truth.
 
 Topic presets: ``default`` (``/left/image_rect`` ...) and ``kitti2bag`` (the layout of
@@ -56,6 +59,12 @@ class BagSettings:
     def synchronizer(self) -> StereoSynchronizer:
         return StereoSynchronizer(self.queue_size, self.approximate_sync, self.approximate_sync_tolerance_seconds)
 
+    def sync_name(self) -> str:
+        if not self.approximate_sync:
+            return "exact sync"
+        tol = self.approximate_sync_tolerance_seconds
+        return f"approximate sync, tolerance {tol:g} s" if tol else "approximate sync, no tolerance limit"
+
 
 def settings_from_args(args: argparse.Namespace) -> BagSettings:
     topics = dict(PRESETS[args.preset])
@@ -66,6 +75,10 @@ def settings_from_args(args: argparse.Namespace) -> BagSettings:
     s = BagSettings(topics={k: _abs(v) for k, v in topics.items()})
     if getattr(args, "params", None):
         s = apply_params_file(s, args.params)
+    if getattr(args, "approximate_sync", False):
+        s.approximate_sync = True
+    if getattr(args, "sync_tolerance", None) is not None:
+        s.approximate_sync_tolerance_seconds = float(args.sync_tolerance)
     return s
 
 
@@ -90,7 +103,7 @@ def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     s.approximate_sync_tolerance_seconds = float(params.get("approximate_sync_tolerance_seconds",
                                                             s.approximate_sync_tolerance_seconds))
     s.detector_options = {k: params[k] for k in DETECTOR_OPTIONS if k in params}
-    for extra in ("model_path", "device", "class_names"):
+    for extra in ("model_path", "device", "class_names", "max_depth"):
         if extra in params:
             s.detector_options[extra] = params[extra]
     return s
@@ -122,18 +135,80 @@ def _stamp(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def stereo_sets(reader: BagReader, settings: BagSettings, store=None):
-    """Yield (SyncedSet of (msg, log_time) per slot) in recording order, deserialising with rosbags."""
+def stereo_sets(reader: BagReader, settings: BagSettings, store=None, all_topics: bool = False,
+                stamps: list | None = None):
+    """Yield (raw message, SyncedSets it completes (of (msg, log_time) per slot), synchroniser) in
+    recording order, deserialising the stereo topics with rosbags. ``all_topics``: other topics'
+    messages too (with no sets). ``stamps``: appended (slot, header stamp ns) in arrival order."""
     store = store or jazzy_typestore()
     slot_of = {t: s for s, t in resolve_topics(reader, settings.topics).items()}
     sync = settings.synchronizer()
-    for raw in reader.messages(topics=list(slot_of)):
+    for raw in reader.messages(topics=None if all_topics else list(slot_of)):
+        slot = slot_of.get(raw.topic)
+        if slot is None:
+            yield raw, [], sync
+            continue
         try:
             msg = store.deserialize_cdr(raw.data, raw.msgtype)
         except Exception as exc:
             reader.report.skipped.append(f"{raw.topic} @ {raw.log_time}: undecodable message ({exc})")
             continue
-        yield raw, sync.add(slot_of[raw.topic], _stamp(msg), (msg, raw.log_time)), sync
+        if stamps is not None:
+            stamps.append((slot, _stamp(msg)))
+        yield raw, sync.add(slot, _stamp(msg), (msg, raw.log_time)), sync
+
+
+def _median_offset_ns(ref: list[int], other: list[int]) -> float | None:
+    """Median of (nearest stamp in ``other`` - stamp) over the stamps of ``ref`` (ns)."""
+    if not ref or not other:
+        return None
+    o = np.sort(np.asarray(other, dtype=np.int64))
+    r = np.asarray(ref, dtype=np.int64)
+    i = np.clip(np.searchsorted(o, r), 1, len(o) - 1) if len(o) > 1 else np.zeros(len(r), int)
+    lo, hi = o[np.maximum(i - 1, 0)], o[i]
+    near = np.where(np.abs(lo - r) <= np.abs(hi - r), lo, hi)
+    return float(np.median(near - r))
+
+
+def pairing_report(stamps: list[tuple[str, int]], sync: StereoSynchronizer | None, settings: BagSettings) -> dict:
+    """What pairing made of the stereo topics: sets formed, messages per slot in no set, the
+    median stamp offset of each slot to ``left_image`` (ns), and, when exact sync pairs (almost)
+    nothing, how many sets approximate sync would form and with which tolerance."""
+    by_slot = {s: [t for sl, t in stamps if sl == s] for s in STEREO_SLOTS}
+    sets = sync.stats.sets if sync else 0
+    rep = {"sets": sets, "sync": settings.sync_name(), "received": {s: len(v) for s, v in by_slot.items()},
+           "unpaired": {s: len(v) - sets for s, v in by_slot.items()},
+           "median_offset_ns": {s: _median_offset_ns(by_slot["left_image"], by_slot[s]) for s in STEREO_SLOTS[1:]},
+           "approximate": None}
+    n_left = len(by_slot["left_image"])
+    if not settings.approximate_sync and n_left and sets < n_left / 2:
+        worst = max((abs(v) for v in rep["median_offset_ns"].values() if v is not None), default=0.0)
+        lt = np.diff(np.sort(by_slot["left_image"]))
+        period = float(np.median(lt)) if len(lt) else 1e9
+        # A tolerance that covers the offset with room to spare, well inside half a frame period.
+        tol_s = float(f"{min(max(2 * worst, 1e5), period / 2) / 1e9:.1g}")
+        trial = StereoSynchronizer(settings.queue_size, True, tol_s)
+        for slot, t in stamps:
+            trial.add(slot, t, None)
+        if trial.stats.sets > sets:
+            rep["approximate"] = {"sets": trial.stats.sets, "tolerance_s": tol_s}
+    return rep
+
+
+def format_pairing(rep: dict) -> list[str]:
+    """Lines for ``bag info`` / ``bag process``: counts, offsets and the approximate-sync hint."""
+    un = ", ".join(f"{s}={n}/{rep['received'][s]}" for s, n in rep["unpaired"].items())
+    off = ", ".join(f"{s} {v / 1e3:+.1f} us" for s, v in rep["median_offset_ns"].items() if v is not None)
+    lines = [f"  messages in no set (unpaired/received): {un}"]
+    if off:
+        lines.append(f"  median stamp offset to left_image: {off}")
+    a = rep["approximate"]
+    if a:
+        tol = a["tolerance_s"]
+        lines.append(f"  hint: {rep['sync']} formed {rep['sets']} sets, approximate sync with tolerance {tol:g} s "
+                     f"would form {a['sets']}: add --approximate-sync --sync-tolerance {tol:g} (params file / node: "
+                     f"approximate_sync: true, approximate_sync_tolerance_seconds: {tol:g})")
+    return lines
 
 
 def decode_image(msg: Any) -> np.ndarray:
@@ -152,13 +227,14 @@ def info(path: str, settings: BagSettings) -> str:
         for name, t in sorted(reader.topics.items()):
             lines.append(f"  {name:<{width}}  {t.count:>7}  {t.msgtype}")
         try:
-            n, last = 0, None
-            for _, sets, sync in stereo_sets(reader, settings):
-                n, last = n + len(sets), sync
-            dropped = last.stats.dropped_total if last else 0
-            lines.append(f"stereo sets: {n} ({'approximate' if settings.approximate_sync else 'exact'} sync; "
-                         f"{dropped} messages left unpaired) from "
+            stamps: list = []
+            last = None
+            for _, _, sync in stereo_sets(reader, settings, stamps=stamps):
+                last = sync
+            rep = pairing_report(stamps, last, settings)
+            lines.append(f"stereo sets: {rep['sets']} ({rep['sync']}) from "
                          + ", ".join(f"{k}={v}" for k, v in resolve_topics(reader, settings.topics).items()))
+            lines += format_pairing(rep)
         except BagError as exc:
             lines.append(f"stereo sets: none ({exc})")
         if reader.report.skipped:
@@ -187,12 +263,13 @@ class _StopFlag:
             signal.signal(sig, h)
 
 
-def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs: bool, out: queue.Queue,
-                    stop: threading.Event) -> None:
+def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy: tuple[bool, bool], out: queue.Queue,
+                    stop: threading.Event, stamps: list, syncs: list) -> None:
     """Producer: read, deserialise, synchronise and decode, in recording order, into ``out``.
 
-    Items: ("raw", RawMessage) to copy, ("frame", SyncedSet, left, right, camera),
-    ("bad", SyncedSet, reason), ("error", exception), ("end",). Runs in a thread so that JPEG
+    ``copy``: (copy the input topics, copy the other topics). Items: ("raw", RawMessage) to
+    copy, ("frame", SyncedSet, left, right, camera), ("bad", SyncedSet, reason), ("error",
+    exception), ("end",). ``stamps`` and ``syncs`` collect the pairing statistics. Runs in a thread so that JPEG
     decoding and CDR work overlap the network (OpenCV and numpy release the GIL)."""
     cameras = StereoCameraCache()
 
@@ -206,8 +283,11 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
         return False
 
     try:
-        for raw, sets, _ in stereo_sets(reader, settings, store):
-            if copy_inputs and not put(("raw", raw)):
+        inputs = set(resolve_topics(reader, settings.topics).values())
+        for raw, sets, sync in stereo_sets(reader, settings, store, all_topics=copy[1], stamps=stamps):
+            if not syncs:
+                syncs.append(sync)
+            if copy[raw.topic not in inputs] and not put(("raw", raw)):
                 return
             for st in sets:
                 li, ri = st.msgs["left_image"][0], st.msgs["right_image"][0]
@@ -233,13 +313,19 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
 
 
 def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_inputs: bool = True,
-            progress: bool | None = None) -> dict:
+            progress: bool | None = None, copy_other: bool = True) -> dict:
     """Run ``detector`` on every stereo set of ``in_path`` and write ``out_path`` (MCAP rosbag2).
 
-    Returns a summary dict: frames, seconds, frames_per_s, pipeline_s, detections, bad_frames,
-    skipped (damage report), recovered, interrupted, out.
+    Published detections are those of ``class_names`` (detector options; default every class
+    of the model) up to ``max_depth`` m (0 / absent: the model's training depth range), as in
+    the node (:mod:`sc_ros.pipeline.output_filter`). Copied topics keep their log times and
+    recorded QoS profiles. Returns a summary dict: frames, seconds, frames_per_s, pipeline_s,
+    detections, bad_frames, skipped (damage report), recovered, interrupted, out, pairing
+    (:func:`pairing_report`), max_depth, classes.
     """
     from tqdm import tqdm
+
+    from sc_ros.pipeline.output_filter import effective_max_depth, keep, published_classes
 
     reader = BagReader(in_path)  # fails before anything is written
     slots = resolve_topics(reader, settings.topics)
@@ -248,11 +334,19 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     writer = AtomicBagWriter(out_path, store)
     expected = reader.topics[slots["left_image"]].count
     bar = tqdm(total=expected, unit="frame", disable=(not sys.stderr.isatty()) if progress is None else not progress)
-    summary = {"frames": 0, "detections": 0, "bad_frames": 0, "pipeline_s": 0.0, "interrupted": False}
+    opts = settings.detector_options or {}
+    model_classes = tuple(getattr(detector, "class_names", ()))
+    classes, _unknown = published_classes(opts.get("class_names") or model_classes, model_classes)
+    max_depth, depth_source = effective_max_depth(float(opts.get("max_depth") or 0.0),
+                                                  getattr(detector, "meta", {}) or {})
+    summary = {"frames": 0, "detections": 0, "bad_frames": 0, "pipeline_s": 0.0, "interrupted": False,
+               "classes": classes, "max_depth": max_depth, "max_depth_source": depth_source}
     items: queue.Queue = queue.Queue(maxsize=8)
     stop = threading.Event()
-    producer = threading.Thread(target=_prepare_frames, args=(reader, settings, store, copy_inputs, items, stop),
-                                name="bag_reader", daemon=True)
+    stamps: list = []
+    syncs: list = []
+    producer = threading.Thread(target=_prepare_frames, name="bag_reader", daemon=True,
+                                args=(reader, settings, store, (copy_inputs, copy_other), items, stop, stamps, syncs))
     t0 = time.perf_counter()
     try:
         with _StopFlag() as flag:
@@ -273,7 +367,7 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                 if kind == "raw":
                     raw = item[1]
                     ti = reader.topics[raw.topic]
-                    writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01)
+                    writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01, ti.qos)
                     continue
                 st = item[1]
                 if kind == "bad":
@@ -283,7 +377,7 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                 left, right, camera = item[2:]
                 li, t_log = st.msgs["left_image"]
                 tp = time.perf_counter()
-                objects = detector.detect(left, right, camera)
+                objects = keep(detector.detect(left, right, camera), classes, max_depth)
                 summary["pipeline_s"] += time.perf_counter() - tp
                 header = li.header
                 writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
@@ -310,20 +404,45 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     reader.close()
     el = time.perf_counter() - t0
     summary.update(seconds=el, frames_per_s=summary["frames"] / el if el > 0 else 0.0, out=str(out),
-                   skipped=list(reader.report.skipped), recovered=reader.report.recovered)
+                   skipped=list(reader.report.skipped), recovered=reader.report.recovered,
+                   pairing=pairing_report(stamps, syncs[0] if syncs else None, settings))
     return summary
 
 
 # ---- replay -----------------------------------------------------------------------------------
+_NO_WAIT = {"/tf", "/tf_static", "/rosout", "/parameter_events"}  # topics nobody need subscribe to
+def _subscriptions_settled(node, topics: list[str], deadline: float, quiet_s: float = 1.0) -> None:
+    """Wait (until ``deadline``) for every topic to have a subscriber and for the subscriber
+    endpoints to stay unchanged for ``quiet_s``: a node whose input_reliability is auto
+    re-creates its subscriptions once it sees this publisher, and messages sent before the new
+    ones match would be lost."""
+    def snapshot():
+        return tuple(sorted((t, str(i.endpoint_gid), int(i.qos_profile.reliability))
+                            for t in topics for i in node.get_subscriptions_info_by_topic(t)))
+
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        snap = snapshot()
+        have = {t for t, _, _ in snap}
+        if snap != last:
+            last, since = snap, time.monotonic()
+        elif have >= set(topics) and time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.05)
+
+
 def replay(path: str, rate: float = 1.0, loop: bool = False, start_s: float = 0.0, clock: bool = False,
            remap: dict[str, str] | None = None, topics: list[str] | None = None, wait_subscribers: float = 0.0,
-           log=print) -> dict[str, int]:
+           log=print, stop: threading.Event | None = None) -> dict[str, int]:
     """Publish the recording's messages (raw CDR) through rclpy with the recorded timing / ``rate``.
-    Returns messages published per (output) topic."""
+    Returns messages published per (output) topic; ``stop`` (set by SIGINT in the CLI) ends it
+    early. ``remap`` renames topics (FROM -> TO, absolute names): the publishers are created
+    under the new names, so no rcl remap rule (and no argv) is involved."""
     import importlib
 
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
 
     if rate <= 0:
         raise BagError(f"--rate must be > 0, got {rate}")
@@ -332,7 +451,13 @@ def replay(path: str, rate: float = 1.0, loop: bool = False, start_s: float = 0.
     if not reader.topics:
         raise BagError(f"{path}: the recording is empty")
     chosen = [t for t in reader.topics if topics is None or t in topics]
-    rclpy.init()
+    stop = stop or threading.Event()
+    from sc_ros.pipeline.dds_profile import apply_default_dds_profile
+
+    apply_default_dds_profile()  # the same transport as the node (large images over shared memory)
+    # No argv: rcl would read a FROM:=TO argument as a deprecated remap rule; and no signal
+    # handler: the CLI's own SIGINT handler stops the loop so the summary is still printed.
+    rclpy.init(args=["sc-ros-bag-replay"], signal_handler_options=SignalHandlerOptions.NO)
     counts: dict[str, int] = {}
     try:
         node = rclpy.create_node("sc_ros_bag_replay")
@@ -349,14 +474,15 @@ def replay(path: str, rate: float = 1.0, loop: bool = False, start_s: float = 0.
 
             clock_pub = node.create_publisher(Clock, "/clock", 10)
         if wait_subscribers > 0:
-            deadline = time.monotonic() + wait_subscribers
-            while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
-                time.sleep(0.05)
-            time.sleep(0.5)  # let discovery settle on the subscriber side too
+            _subscriptions_settled(node, [remap.get(t, t) for t in chosen if t not in _NO_WAIT],
+                                   time.monotonic() + wait_subscribers)
+            time.sleep(0.3)  # let discovery settle on the subscriber side too
         first = None
-        while True:
+        while not stop.is_set():
             wall0 = None
             for raw in reader.messages(topics=chosen):
+                if stop.is_set():
+                    break
                 first = raw.log_time if first is None else first
                 t_rel = (raw.log_time - first) / 1e9
                 if t_rel < start_s:
@@ -364,8 +490,8 @@ def replay(path: str, rate: float = 1.0, loop: bool = False, start_s: float = 0.
                 if wall0 is None:
                     wall0 = time.monotonic() - (t_rel - start_s) / rate
                 delay = wall0 + (t_rel - start_s) / rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                if delay > 0 and stop.wait(delay):
+                    break
                 if clock_pub is not None:
                     from rosgraph_msgs.msg import Clock
 
@@ -395,6 +521,9 @@ def _topic_args(p: argparse.ArgumentParser) -> None:
         p.add_argument(f"--{slot.replace('_', '-')}", dest=slot, metavar="TOPIC",
                        help=f"{slot.replace('_', ' ')} topic (overrides the preset)")
     p.add_argument("--params", metavar="YAML", help="node params file: sync and detector parameters")
+    p.add_argument("--approximate-sync", action="store_true", help="approximate-time sync (node: approximate_sync)")
+    p.add_argument("--sync-tolerance", type=float, metavar="S",
+                   help="largest stamp spread of an approximate set in seconds (0 = no limit)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -408,6 +537,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
     p.add_argument("--device", default=None)
     p.add_argument("--no-copy-inputs", action="store_true", help="do not copy the input topics")
+    p.add_argument("--no-copy-other", action="store_true",
+                   help="do not copy the recording's other topics (tf, ground truth, ...)")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     _topic_args(p)
     p = sub.add_parser("replay", help="publish a recording onto ROS topics with its timing")
@@ -436,6 +567,7 @@ def _detector(args, settings: BagSettings):
     ckpt = args.checkpoint or opts.pop("model_path", "") or str(default_model_path())
     opts.pop("model_path", None)
     opts.pop("class_names", None)
+    opts.pop("max_depth", None)
     device = args.device or opts.pop("device", "cpu")
     opts.pop("device", None)
     return StereoDetector(ckpt, device=device, **opts)
@@ -458,9 +590,14 @@ def run(args: argparse.Namespace) -> int:
                 detector = _detector(args, settings)
             except (OSError, ValueError, RuntimeError) as exc:
                 raise BagError(f"cannot load the model: {exc}") from None
-            s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs)
+            s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs,
+                        copy_other=not args.no_copy_other)
             print(f"processed {s['frames']} frames in {s['seconds']:.1f} s ({s['frames_per_s']:.2f} frames/s), "
                   f"{s['detections'] / max(1, s['frames']):.2f} detections per frame -> {s['out']}")
+            pr = s["pairing"]
+            print(f"stereo sets: {pr['sets']} ({pr['sync']}); published: {', '.join(s['classes'])} up to "
+                  f"{s['max_depth']:.1f} m ({s['max_depth_source']})")
+            print("\n".join(format_pairing(pr)), file=sys.stderr if pr["approximate"] else sys.stdout)
             if s["skipped"]:
                 print("skipped: " + "; ".join(s["skipped"]), file=sys.stderr)
             if args.json:
@@ -468,6 +605,10 @@ def run(args: argparse.Namespace) -> int:
             if s["interrupted"]:
                 print("interrupted: the output holds everything processed so far", file=sys.stderr)
                 return 130
+            if s["frames"] == 0 and pr["received"]["left_image"]:
+                print("sc-ros bag: error: no stereo set formed from the recording's "
+                      f"{pr['received']['left_image']} left images (see the pairing statistics above)", file=sys.stderr)
+                return 1
             return 0
         if args.bag_command == "replay":
             remap = {}
@@ -476,9 +617,17 @@ def run(args: argparse.Namespace) -> int:
                     raise BagError(f"--remap {r!r}: expected FROM:=TO")
                 a, b = r.split(":=", 1)
                 remap[_abs(a)] = _abs(b)
-            counts = replay(args.bag, args.rate, args.loop, args.start, args.clock, remap,
-                            wait_subscribers=args.wait_subscribers)
+            stop = threading.Event()
+            old = signal.signal(signal.SIGINT, lambda *_: stop.set())
+            try:
+                counts = replay(args.bag, args.rate, args.loop, args.start, args.clock, remap,
+                                wait_subscribers=args.wait_subscribers, stop=stop)
+            finally:
+                signal.signal(signal.SIGINT, old)
             print("published: " + ", ".join(f"{t}={n}" for t, n in sorted(counts.items())))
+            if stop.is_set():
+                print("interrupted", file=sys.stderr)
+                return 130
             return 0
         if args.bag_command == "make-demo":
             from sc_ros.bag.demo_recording import make_demo
