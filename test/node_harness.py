@@ -99,6 +99,8 @@ class Client:
                   "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
             if k in env:
                 os.environ[k] = env[k]
+            elif k.endswith("PROFILES_FILE"):
+                os.environ.pop(k, None)  # a profile left by an earlier client would not match this env
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("sc_ros_test_client", context=self.ctx)

@@ -2,6 +2,7 @@
 DDS: replayed recordings, stock transports, compressed input, diagnostics in one unit per key,
 log throttling per kind, class names filtered by the model's classes."""
 
+import json
 import os
 import subprocess
 import sys
@@ -72,8 +73,9 @@ def test_a_recording_replayed_twice_is_answered_both_times(tmp_path, checkpoint)
 def test_stock_transports_with_the_documented_command_get_every_frame(tmp_path, checkpoint):
     """Fast DDS's built-in transports (no profile), 1280x384 images at 10 Hz, the node started as
     the README says (params file, remaps) and fed by ``sc-ros bag replay --remap``: every frame
-    arrives (before: best-effort subscriptions received 4 of 8 left images, 2 sets formed),
-    because input_reliability auto subscribes reliably to the reliable replay."""
+    arrives (before: best-effort subscriptions received 4 of 8 left images, 2 sets formed):
+    the node and the replay apply config/fastdds_shm.xml when no profile is set, and
+    input_reliability auto subscribes reliably to the reliable replay."""
     frames = 8
     bag = write_stereo_bag(tmp_path / "in", frames=frames, w=1280, h=384)
     env = localhost_env(shm_profile=False)
@@ -82,20 +84,24 @@ def test_stock_transports_with_the_documented_command_get_every_frame(tmp_path, 
     node = NodeProcess(env, dict(FAST, model_path=str(checkpoint)),
                        extra_args=["--params-file", "config/stereo_centernet.yaml", "-p",
                                    f"model_path:={checkpoint}", "-p", "dense_alignment:=none", *REMAPS])
-    client = Client(env)
+    # Observed from a fresh process: this test process may already use another DDS profile.
+    probe = subprocess.Popen([sys.executable, str(ROOT / "test" / "diag_probe.py"), "--sets", str(frames),
+                              "--timeout", "150"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        assert client.wait_connected(60)  # subscriptions exist once the model is loaded
         remaps = [a for t in ("left/image_rect", "right/image_rect", "left/camera_info", "right/camera_info")
                   for a in ("--remap", f"/{t}:=/camera/{t}")]
-        res = _replay(env, bag, *remaps)
+        res = _replay(env, bag, *remaps)  # waits for the node's subscriptions (loaded model)
         assert "deprecated" not in res.stderr.lower(), res.stderr  # current remap handling, no rcl warning
         assert "/camera/left/image_rect=8" in res.stdout
-        diag = _settle(client, frames)
+        out, err = probe.communicate(timeout=200)
+        diag = json.loads(out.strip().splitlines()[-1])
         assert _sets_formed(diag) == frames, (diag, node.output()[-3000:])
         assert diag["qos.left_image"] == "reliable" and diag["messages_unpaired.right_image"] == "0", diag
         assert diag["images_missing.left"] == "0" and diag["images_missing.right"] == "0", diag
+        assert "DDS: Fast DDS profile" in node.output()
     finally:
-        client.close()
+        if probe.poll() is None:
+            probe.kill()
         node.stop()
 
 
