@@ -3,7 +3,9 @@
 Runs ``sc-ros bag process`` on ``bags/demo`` (synthetic, with ground truth) into
 ``out/demo_detections`` and prints frames, frames/s, detections per frame, AP_3D
 (Moderate, Car, IoU 0.7, R40) against the recording's ground-truth topic, the median depth
-error of matched cars, and where the output bag is.
+error of matched cars, precision and recall of the published cars (3D IoU >= 0.5, and left
+2D box IoU >= 0.5; :func:`sc_ros.bag.demo_recording.precision_recall`), the depth limit
+applied (``max_depth``: the model's training depth range) and where the output bag is.
 """
 
 from __future__ import annotations
@@ -57,6 +59,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"AP_3D  Car Moderate (IoU 0.7, R40): {ap:.2f}")
     print(f"AP_BEV Car Moderate (IoU 0.7, R40): {ap_bev:.2f}")
     print(f"median depth error (matched cars):  {score['median_depth_error_m']:.3f} m over {score['matched_cars']}")
+    for key, what in (("pr", "3D IoU >= 0.5"), ("pr_2d", "2D IoU >= 0.5")):
+        pr = score[key]
+        print(f"precision / recall Car ({what}): {pr['precision']:.3f} / {pr['recall']:.3f} "
+              f"(tp {pr['tp']}, fp {pr['fp']}, fn {pr['fn']})")
+    far = score["pr"]
+    print(f"depth limit:          {s['max_depth']:.1f} m ({s['max_depth_source']}); farthest ground-truth car "
+          f"{far['farthest_gt_m']:.1f} m, farthest false positive {far['farthest_false_positive_m']:.1f} m")
     print(f"output bag:           {s['out']}")
     return 0
 

@@ -82,9 +82,55 @@ def _by_stamp(path: str, topic: str, store) -> dict[int, object]:
     return out
 
 
+PR_IOU_3D = 0.5  # KITTI's loose Car threshold: a detection counts if its 3D box overlaps a GT box this much
+
+
+def precision_recall(gt_frames, dt_frames, cls: str = "Car", iou_min: float = PR_IOU_3D, metric: str = "3d") -> dict:
+    """Precision and recall of ``cls`` detections at the score threshold they were published with.
+
+    Per frame, detections (highest score first) take the unmatched ground-truth object of the
+    same class with the largest IoU (``metric``: "3d" boxes, or "2d" left-image boxes), if that
+    is >= ``iou_min``; every other detection is a false positive. All ground-truth objects of
+    the class count, whatever their difficulty (the recording holds no DontCare regions, so
+    nothing is ignored). Returns tp, fp, fn,
+    precision, recall, and the depth (m) of the farthest GT object and false positive."""
+    from sc_ros.geometry.iou import iou_2d, iou_3d
+
+    def overlap(d, g):
+        if metric == "2d":
+            return iou_2d(np.array([x.bbox for x in d]), np.array([x.bbox for x in g]))
+        return iou_3d(np.array([[*x.location, *x.dims, x.rotation_y] for x in d]),
+                      np.array([[*x.location, *x.dims, x.rotation_y] for x in g]))
+
+    tp = fp = fn = 0
+    far_gt, far_fp = 0.0, 0.0
+    for g, d in zip(gt_frames, dt_frames):
+        g = [x for x in g if x.type == cls]
+        d = sorted((x for x in d if x.type == cls), key=lambda x: -x.score)
+        far_gt = max([far_gt] + [float(x.location[2]) for x in g])
+        taken = np.zeros(len(g), bool)
+        iou = overlap(d, g) if g and d else None
+        for j, x in enumerate(d):
+            if iou is not None:
+                cand = np.where(taken, -1.0, iou[j])
+                i = int(np.argmax(cand))
+                if cand[i] >= iou_min:
+                    taken[i] = True
+                    tp += 1
+                    continue
+            fp += 1
+            far_fp = max(far_fp, float(x.location[2]))
+        fn += int((~taken).sum())
+    return {"class": cls, "metric": metric, "iou_min": iou_min, "tp": tp, "fp": fp, "fn": fn,
+            "precision": tp / (tp + fp) if tp + fp else float("nan"),
+            "recall": tp / (tp + fn) if tp + fn else float("nan"),
+            "farthest_gt_m": far_gt, "farthest_false_positive_m": far_fp}
+
+
 def score_against_ground_truth(gt_bag: str, det_bag: str, classes=("Car",)) -> dict:
     """AP (KITTI protocol) of the detections in ``det_bag`` against the GT topic of ``gt_bag``,
-    frames matched by header stamp; plus the median depth error of matched Car detections."""
+    frames matched by header stamp; the median depth error of matched Car detections; and
+    precision/recall of the published Car detections (:func:`precision_recall`)."""
     from sc_ros.eval.kitti import evaluate
     from sc_ros.geometry.iou import iou_bev
 
@@ -117,4 +163,6 @@ def score_against_ground_truth(gt_bag: str, det_bag: str, classes=("Car",)) -> d
     return {"frames": len(stamps), "frames_with_detections": sum(1 for s in stamps if s in dets),
             "gt_labels": gt_labels, "dt_labels": dt_labels,
             "median_depth_error_m": float(np.median(dz)) if dz else float("nan"), "matched_cars": len(dz),
+            "pr": precision_recall(gt_labels, dt_labels),
+            "pr_2d": precision_recall(gt_labels, dt_labels, metric="2d"),
             "result": evaluate(gt_labels, dt_labels, classes) if stamps else None}
