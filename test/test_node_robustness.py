@@ -137,7 +137,8 @@ def test_compressed_replay_is_detected_and_the_wrong_transport_explained(tmp_pat
 def test_diagnostics_count_sets_as_sets_and_each_problem_kind_is_logged(checkpoint):
     """Three jittered stereo sets under exact sync are 3 lost sets (before: 12, the messages), 3
     unpaired messages per topic; three different bad inputs within 1-2 s give three log lines
-    (before: one, a shared throttle); a class the model lacks is warned about and ignored."""
+    (before: one, a shared throttle); a class the model lacks is warned about and ignored; images
+    missing while CameraInfo arrives and a wrong-type publisher are reported."""
     env = node_env()
     node = NodeProcess(env, dict(FAST, model_path=str(checkpoint), class_names=["Car", "Truck"]))
     client = Client(env)
@@ -163,6 +164,30 @@ def test_diagnostics_count_sets_as_sets_and_each_problem_kind_is_logged(checkpoi
         client.publish(stereo_frame(123))
         assert client.spin_until(lambda: len(client.det3d) > n, 30)
         assert {d.results[0].hypothesis.class_id for m in client.det3d for d in m.detections} == {"Car"}
+        # Two left images lost while their CameraInfo arrives, then a complete frame.
+        for i in (130, 131):
+            client.publish({k: v for k, v in stereo_frame(i).items() if k != "left_image"})
+            client.spin(0.2)
+        client.publish(stereo_frame(132))
+        assert client.spin_until(lambda: client.last_diag_values().get("images_missing.left") == "2", 15), \
+            client.last_diag_values()
+        diag = client.last_diag_values()
+        assert diag["images_missing.right"] == "0" and "fastdds_shm.xml" in diag["_message"], diag
+        # A publisher of the wrong type on an input topic (its own participant: DDS refuses two
+        # types for one topic name in one participant).
+        import rclpy
+        from sensor_msgs.msg import CameraInfo
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        wrong = rclpy.create_node("wrong_type_publisher", context=ctx)
+        try:
+            wrong.create_publisher(CameraInfo, "left/image_rect", 1)
+            assert client.spin_until(lambda: "bad_input.topic_type" in client.last_diag_values(), 15)
+            assert "sensor_msgs/msg/CameraInfo" in client.last_diag_values()["last_error"]
+        finally:
+            wrong.destroy_node()
+            rclpy.shutdown(context=ctx)
     finally:
         client.close()
         out = node.stop()

@@ -135,3 +135,13 @@ def test_unpaired_counts_every_message_in_no_set():
                                 "right_info": right})) == []
     assert sync.stats.unpaired() == {s: 6 for s in STEREO_SLOTS}
     assert sum(sync.stats.unpaired().values()) == 24
+
+
+def test_a_clock_jump_resets_only_when_the_stamps_have_not():
+    sync = StereoSynchronizer(queue_size=5)
+    base = [10_000 * MS + i * 100 * MS for i in range(8)]
+    _feed(sync, _frames({s: base for s in STEREO_SLOTS}))
+    assert not sync.reset_if_ahead_of(base[-1] - 100 * MS)  # within the window: late traffic, no reset
+    assert sync.reset_if_ahead_of(base[0] - 5_000 * MS) and sync.stats.time_jumps == 1
+    sync.add("left_image", base[0], None)  # the replayed pass's first message, queued
+    assert not sync.reset_if_ahead_of(base[0]) and sync.pending()["left_image"] == 1

@@ -57,9 +57,9 @@ from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
 INPUTS = (("left_image", "left/image_rect"), ("right_image", "right/image_rect"),
           ("left_info", "left/camera_info"), ("right_info", "right/camera_info"))
 LOG_THROTTLE_S = 5.0  # per kind of problem
-LOSS_HINT = ("large images over Fast DDS's default transport lose fragments under best-effort QoS: publish "
-             "reliable (input_reliability auto follows) or use config/fastdds_localhost_shm.xml on both sides "
-             "(README, 'DDS on one machine')")
+LOSS_HINT = ("large images over Fast DDS's built-in transports lose fragments under best-effort QoS: publish "
+             "reliable (input_reliability auto follows) or give the publisher config/fastdds_shm.xml too "
+             "(FASTRTPS_DEFAULT_PROFILES_FILE; README, 'DDS on one machine')")
 
 
 def _stamp_ns(header: Any) -> int:
@@ -511,18 +511,22 @@ class StereoCenterNetCore:
         p95 = pct(proc, 0.95)
         st_sync = self.sync.stats
         sync_lost = st_sync.sets_lost()
-        level, msg = DiagnosticStatus.OK, "ok"
-        if p95 > self.p["diag_warn_processing_ms"]:
-            level, msg = DiagnosticStatus.WARN, f"slow: p95 processing {p95:.0f} ms"
+        level, parts = DiagnosticStatus.OK, []  # every problem in the message, most severe first
+        if p95 > self.p["diag_error_processing_ms"] or self.bad.get("camera_info_missing"):
+            level = DiagnosticStatus.ERROR
+            parts.append(self.last_error if self.bad.get("camera_info_missing") else f"p95 processing {p95:.0f} ms")
+        if sum(self.bad.values()):
+            level = max(level, DiagnosticStatus.WARN)
+            parts.append(f"bad inputs: {dict(self.bad)}")
         loss = {f"lost {k}": v for k, v in self.lost.items() if v}
         loss.update({f"{s} images missing": v for s, v in self.images_missing.items() if v})
         if loss:
-            level, msg = DiagnosticStatus.WARN, f"input loss ({', '.join(f'{k}: {v}' for k, v in loss.items())}): " \
-                                                f"{LOSS_HINT}"
-        if sum(self.bad.values()):
-            level, msg = DiagnosticStatus.WARN, f"bad inputs: {dict(self.bad)}"
-        if p95 > self.p["diag_error_processing_ms"] or self.bad.get("camera_info_missing"):
-            level, msg = DiagnosticStatus.ERROR, self.last_error or f"p95 processing {p95:.0f} ms"
+            level = max(level, DiagnosticStatus.WARN)
+            parts.append(f"input loss ({', '.join(f'{k}: {v}' for k, v in loss.items())}): {LOSS_HINT}")
+        if p95 > self.p["diag_warn_processing_ms"]:
+            level = max(level, DiagnosticStatus.WARN)
+            parts.append(f"slow: p95 processing {p95:.0f} ms")
+        msg = "; ".join(parts) or "ok"
         values = {
             "input_rate_hz": f"{self.in_rate.rate(now):.2f}",
             "output_rate_hz": f"{self.out_rate.rate(now):.2f}",
