@@ -7,6 +7,8 @@ stereo_centernet:
     model_path: ''
     # Inference device: cpu, cuda or cuda:N. (read-only)
     device: cpu
+    # Inference engine: auto (the fastest installed here, logged at start), torch, openvino or onnxruntime; a missing engine falls back to torch. (read-only)
+    backend: auto
     # Network input width in pixels (multiple of 32); 0 = the checkpoint's. (read-only)
     input_width: 0
     # Network input height in pixels (multiple of 32); 0 = the checkpoint's. (read-only)

@@ -9,3 +9,6 @@ import sys
 
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# ``backend: auto`` picks the fastest installed engine (sc_ros.model.engines); tests that are not
+# about engines keep the torch path they were written against. Engine tests name their backend.
+os.environ.setdefault("SC_ROS_BACKEND", "torch")

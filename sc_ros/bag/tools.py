@@ -36,6 +36,7 @@ from msg_adapters.detections import to_detection2d_array, to_detection3d_array, 
 from msg_adapters.image import compressed_to_rgb, image_to_rgb
 from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
 from sc_ros.bag.topics import COMPRESSED, IMAGE, INFO, OUT_DET2D, OUT_DET3D, OUT_MARKERS, PRESETS
+from sc_ros.model.engines import BACKENDS
 from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
 
@@ -71,7 +72,7 @@ def settings_from_args(args: argparse.Namespace) -> BagSettings:
 
 def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     """Take sync and detector parameters from a node params file (``<node>: ros__parameters:``)."""
-    from sc_ros.pipeline.params import DETECTOR_OPTIONS, validate
+    from sc_ros.pipeline.params import DETECTOR_LOAD_OPTIONS, DETECTOR_OPTIONS, validate
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
@@ -90,7 +91,7 @@ def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     s.approximate_sync_tolerance_seconds = float(params.get("approximate_sync_tolerance_seconds",
                                                             s.approximate_sync_tolerance_seconds))
     s.detector_options = {k: params[k] for k in DETECTOR_OPTIONS if k in params}
-    for extra in ("model_path", "device", "class_names"):
+    for extra in ("model_path", *DETECTOR_LOAD_OPTIONS, "class_names"):
         if extra in params:
             s.detector_options[extra] = params[extra]
     return s
@@ -407,6 +408,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("output")
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
     p.add_argument("--device", default=None)
+    p.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="inference engine (default: the params file's, else auto = the fastest installed)")
     p.add_argument("--no-copy-inputs", action="store_true", help="do not copy the input topics")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     _topic_args(p)
@@ -437,8 +440,10 @@ def _detector(args, settings: BagSettings):
     opts.pop("model_path", None)
     opts.pop("class_names", None)
     device = args.device or opts.pop("device", "cpu")
+    backend = getattr(args, "backend", None) or opts.pop("backend", "auto")
     opts.pop("device", None)
-    return StereoDetector(ckpt, device=device, **opts)
+    opts.pop("backend", None)
+    return StereoDetector(ckpt, device=device, backend=backend, **opts)
 
 
 def run(args: argparse.Namespace) -> int:

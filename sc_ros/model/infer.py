@@ -11,7 +11,11 @@
   neutral, so contiguous is used).
 
 ``precision="fp32"`` forces the exact path (tests always use it); ``"bf16"`` forces bf16.
-:class:`Predictor` wraps a model: uint8 images in, :class:`Detections2D3D` out.
+:class:`Predictor` wraps a model: uint8 images in, :class:`Detections2D3D` out. It is the one
+place that knows about inference engines: ``backend="torch"`` runs the network here,
+``"openvino"`` / ``"onnxruntime"`` run its converted graph (:mod:`sc_ros.model.engines`: the
+``auto`` rule, the conversion cache, the runners), and :meth:`Predictor.refiner_runner` runs the
+second-stage refiner on the same backend. Callers (pipeline, node, bag tools, CLI) only choose.
 
 ``compile=True`` (opt-in, off by default) additionally runs the network through
 ``torch.compile`` (inductor, frozen weights; with bf16 the weights are cast to bf16). Measured
@@ -23,7 +27,10 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -35,6 +42,20 @@ from .heads import activate
 from .network import images_to_tensor
 
 PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def engine_precision(backend: str, precision: str = "auto") -> str:
+    """An engine's inference precision for ``precision`` in ``PRECISIONS``: OpenVINO bf16 where asked
+    for (``bf16``) or where ``auto`` finds bf16 units in the CPU, else f32; onnxruntime f32 only."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+    if backend == "onnxruntime":
+        if precision == "bf16":
+            raise ValueError("backend onnxruntime runs fp32 only (precision bf16 asked for)")
+        return "f32"
+    if precision == "bf16" or (precision == "auto" and cpu_has_fast_bf16()):
+        return "bf16"
+    return "f32"
 
 
 @functools.lru_cache(maxsize=1)
@@ -91,25 +112,129 @@ def select_precision(precision: str = "auto", device: str | torch.device = "cpu"
 
 
 class Predictor:
-    """A model plus an execution plan: ``predict(lefts, rights)`` -> list of detections.
+    """A model plus a backend and an execution plan: ``predict(lefts, rights)`` -> detections.
 
     Images are uint8 HxWx3 RGB (one image, a list, or an (N, H, W, 3) array), sides multiples
     of 32 (normally the configured input size; the pipeline pads/resizes). The network is
-    fully convolutional, so another multiple-of-32 size also works.
+    fully convolutional, so another multiple-of-32 size also works (an engine backend converts
+    once per size, cached).
+
+    ``backend`` (:data:`~sc_ros.model.engines.BACKENDS`, rule for ``auto`` in
+    :mod:`sc_ros.model.engines`): ``torch`` runs ``self.model`` eagerly; ``openvino`` /
+    ``onnxruntime`` run the network converted at construction (cached on disk beside
+    ``checkpoint``, the file the model came from; None: keyed by the state dict's hash, in the
+    user cache dir). The chosen backend and why are logged once through ``log`` (default: one
+    stderr line). ``precision`` for an engine: OpenVINO f32, or bf16 for ``auto`` on a CPU with
+    bf16 units / for ``bf16``; onnxruntime fp32 only.
     """
 
     def __init__(self, model: torch.nn.Module, cfg: ModelConfig, precision: str = "auto",
-                 device: str | torch.device = "cpu", compile: bool = False) -> None:
+                 device: str | torch.device = "cpu", compile: bool = False, backend: str = "torch",
+                 checkpoint: str | os.PathLike | None = None, log: Callable[[str], None] | None = None) -> None:
+        from .engines import choose_backend, stderr_log
+
+        self.log = log or stderr_log
         self.plan = select_precision(precision, device)
         self.cfg = cfg
+        self.backend, why = choose_backend(backend, str(device))
+        self.device = str(device)
+        self.engine_precision: str | None = None
+        self.cache_reused: bool | None = None  # for an engine: the conversion came from the cache
+        self._checkpoint = Path(checkpoint) if checkpoint is not None else None
+        self._hash: str | None = None
+        self._engines: dict[tuple[int, int], object] = {}
+        if self.backend != "torch":
+            self.engine_precision = engine_precision(self.backend, precision)
+            self.plan = select_precision("fp32", "cpu")  # the torch copy is only the conversion source
         fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
         # The network runs with BatchNorm folded into the convs (a copy; ``model`` is unchanged).
         self.model = fold_batchnorm(model.to(self.plan.device)).to(memory_format=fmt)
         self._run = self.model
         self._input_dtype = torch.float32
-        if compile:
+        if self.backend != "torch":
+            try:  # convert (or load from the cache) now, so the first frame pays nothing
+                self._engine(cfg.input_height, cfg.input_width)
+            except Exception as e:  # noqa: BLE001 - any engine failure: the torch path still works
+                why = f"backend {self.backend}: conversion failed ({type(e).__name__}: {e}): running torch"
+                self.backend, self.engine_precision = "torch", None
+                self.plan = select_precision(precision, device)
+                self.model = fold_batchnorm(model.to(self.plan.device)).to(
+                    memory_format=torch.channels_last if self.plan.channels_last else torch.contiguous_format)
+                self._run = self.model
+        cache = "" if self.cache_reused is None else (", conversion cached" if self.cache_reused else ", converted")
+        self.log(f"inference backend {self.name}{cache}: {why}")
+        if compile and self.backend == "torch":
             self._compile()
 
+    @property
+    def name(self) -> str:
+        """The backend and its precision, e.g. ``torch fp32``, ``openvino f32``."""
+        if self.backend == "torch":
+            return f"torch {self.plan.name}"
+        return f"{self.backend} {self.engine_precision}"
+
+    # ---- engines ------------------------------------------------------------------------------
+    def _key(self, part: str, w: int, h: int) -> str:
+        from .engines import CACHE_FORMAT, file_sha256, state_sha256
+
+        if self._hash is None:
+            self._hash = file_sha256(self._checkpoint) if self._checkpoint else state_sha256(self.model)
+        stem = self._checkpoint.stem if self._checkpoint else "model"
+        return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{self.engine_precision}-v{CACHE_FORMAT}"
+
+    def _build(self, module: torch.nn.Module, inputs, input_names, output_names, key: str):
+        from .engines import build_engine, cache_dir_for
+
+        runner, reused = build_engine(self.backend, self.engine_precision, module, inputs, input_names,
+                                      output_names, cache_dir_for(self._checkpoint), key, self.device,
+                                      torch.get_num_threads(), self.log)
+        if self.cache_reused is None:
+            self.cache_reused = reused
+        return runner
+
+    def _engine(self, h: int, w: int):
+        runner = self._engines.get((h, w))
+        if runner is None:
+            from .export import ExportWrapper
+
+            wrapper = ExportWrapper(self.model.float().to(memory_format=torch.contiguous_format), self.cfg)
+            example = (torch.zeros(1, 3, h, w), torch.zeros(1, 3, h, w))
+            runner = self._build(wrapper, example, ("left", "right"), wrapper.names, self._key("net", w, h))
+            self._engines[(h, w)] = runner
+        return runner
+
+    def refiner_runner(self, refiner: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """``run(crops, scalars) -> outputs`` for the second-stage refiner on this predictor's backend
+        (float crops (N, 6, H, W) in [-1, 1], scalars (N, S); float32 (N, n_out) on the CPU for an
+        engine, on the plan's device for torch). An engine conversion failure falls back to torch
+        with one log line."""
+        if self.backend != "torch":
+            try:
+                from sc_ros.data.crops import CROP_H, CROP_W, N_SCALARS
+
+                m = fold_batchnorm(refiner.cpu()).float()
+                example = (torch.zeros(2, 6, CROP_H, CROP_W), torch.zeros(2, N_SCALARS))
+                runner = self._build(m, example, ("crops", "scalars"), ("out",), self._key("refiner", CROP_W, CROP_H))
+
+                def run_engine(crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+                    feeds = {"crops": np.ascontiguousarray(crops.float().cpu().numpy()),
+                             "scalars": np.ascontiguousarray(scalars.float().cpu().numpy())}
+                    return torch.from_numpy(runner.run(feeds)[0])
+
+                return run_engine
+            except Exception as e:  # noqa: BLE001 - as for the network: torch still works
+                self.log(f"refiner on {self.backend}: conversion failed ({type(e).__name__}: {e}): running torch fp32")
+        plan = self.plan
+        fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
+        m = fold_batchnorm(refiner.to(plan.device)).to(memory_format=fmt)
+
+        def run_torch(crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
+            with torch.inference_mode(), plan.autocast():
+                return m(crops.to(plan.device).contiguous(memory_format=fmt), scalars.to(plan.device)).float()
+
+        return run_torch
+
+    # ---- torch --------------------------------------------------------------------------------
     def _compile(self) -> None:
         try:
             import torch._inductor.config as inductor_config
@@ -129,6 +254,11 @@ class Predictor:
     @torch.inference_mode()
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> dict[str, torch.Tensor]:
         """Float (B, 3, H, W) 0..255 tensors -> ACTIVATED head maps (float32)."""
+        if self.backend != "torch":
+            runner = self._engine(int(left.shape[2]), int(left.shape[3]))
+            outs = runner.run({"left": np.ascontiguousarray(left.float().cpu().numpy()),
+                               "right": np.ascontiguousarray(right.float().cpu().numpy())})
+            return {n: torch.from_numpy(o) for n, o in zip(self.cfg.head_spec(), outs)}
         if self.plan.channels_last:
             left = left.contiguous(memory_format=torch.channels_last)
             right = right.contiguous(memory_format=torch.channels_last)

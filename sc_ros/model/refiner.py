@@ -160,34 +160,42 @@ def decode_boxes(box_left: np.ndarray, box_right: np.ndarray, correction: np.nda
 
 
 @torch.no_grad()
-def predict(model: DimsRefiner, crops: np.ndarray, scalars: np.ndarray, batch: int = 256, plan=None) -> np.ndarray:
+def predict(model: DimsRefiner, crops: np.ndarray, scalars: np.ndarray, batch: int = 256, plan=None,
+            run=None) -> np.ndarray:
     """Corrections (N, n_out): the mean of the direct and the mirrored pass.
 
-    ``plan``: an :class:`~sc_ros.model.infer.ExecutionPlan` (the detector passes its network's,
-    so the refiner runs in bf16 + channels_last where the network does); None: fp32 on the
-    model's device, as in training.
+    ``plan``: an :class:`~sc_ros.model.infer.ExecutionPlan` (bf16 + channels_last where the
+    network runs so); None: fp32 on the model's device, as in training. ``run``: instead of
+    ``model`` itself, a callable ``(float crops, scalars) -> outputs`` (the detector passes
+    :meth:`~sc_ros.model.infer.Predictor.refiner_runner`, so the refiner runs on the network's
+    backend).
     """
     model.eval()
     device = plan.device if plan is not None else next(model.parameters()).device
     fmt = torch.channels_last if plan is not None and plan.channels_last else torch.contiguous_format
     ctx = plan.autocast if plan is not None else contextlib.nullcontext
+    if run is not None:
+        device = "cpu"
     out = []
     for i in range(0, len(crops), batch):
         c = to_float(torch.from_numpy(crops[i:i + batch]).to(device))
         s = torch.from_numpy(scalars[i:i + batch]).to(device)
         mc, ms = mirror(c, s)
         n = len(c)
-        with ctx():  # both passes in one forward
-            o = model(torch.cat([c, mc]).contiguous(memory_format=fmt), torch.cat([s, ms])).float()
+        if run is not None:
+            o = run(torch.cat([c, mc]), torch.cat([s, ms])).float().cpu()
+        else:
+            with ctx():  # both passes in one forward
+                o = model(torch.cat([c, mc]).contiguous(memory_format=fmt), torch.cat([s, ms])).float()
         out.append(((o[:n] + mirror_output(o[n:])) / 2).cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, model.cfg.n_out), np.float32)
 
 
 def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
            box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
-           dims: np.ndarray, plan=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           dims: np.ndarray, plan=None, run=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The detector's stage: refined (dims (N, 3) m, box_left, box_right (N, 4) px) of N
-    detections (arguments as :func:`~sc_ros.data.crops.inputs`; ``plan`` as :func:`predict`);
+    detections (arguments as :func:`~sc_ros.data.crops.inputs`; ``plan``, ``run`` as :func:`predict`);
     boxes unchanged unless ``cfg.boxes``. The refined boxes are not clipped: the caller clips
     them to its image."""
     box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
@@ -195,7 +203,7 @@ def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, f
     if len(box_left) == 0:
         return np.asarray(dims, np.float64).reshape(0, 3), box_left, box_right
     crops, scal = inputs(left, right, fx, fy, baseline, box_left, box_right, alpha, dims)
-    corr = predict(model, crops, scal, plan=plan)
+    corr = predict(model, crops, scal, plan=plan, run=run)
     out_dims = decode(dims, corr[:, :3], model.cfg)
     if model.cfg.boxes:
         box_left, box_right = decode_boxes(box_left, box_right, corr[:, 3:])

@@ -141,12 +141,13 @@ class StereoCenterNetCore:
 
             path = self.p["model_path"] or str(default_model_path())
             size = (self.p["input_width"], self.p["input_height"])
-            self.detector = StereoDetector(path, device=self.p["device"],
-                                           input_size=size if all(size) else None,
+            self.detector = StereoDetector(path, device=self.p["device"], backend=self.p["backend"],
+                                           log=self.log.info, input_size=size if all(size) else None,
                                            **{k: self.p[k] for k in DETECTOR_OPTIONS})
         else:
             self.detector = self._detector_factory(self.p)
-        self.log.info(f"model loaded: classes {', '.join(self.detector.class_names)}")
+        self.log.info(f"model loaded: classes {', '.join(self.detector.class_names)}; "
+                      f"inference {getattr(getattr(self.detector, 'predictor', None), 'name', '?')}")
 
     def free_model(self) -> None:
         if self.detector is not None:

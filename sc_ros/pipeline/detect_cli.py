@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from sc_ros.model.engines import BACKENDS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
@@ -29,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--score-threshold", type=float, default=None)
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--backend", choices=BACKENDS, default="auto",
+                   help="inference engine; auto = the fastest installed on this machine (sc_ros.model.engines)")
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
 
 
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         ds = KittiObjectDataset(args.data, split=args.split, classes=None)
         ids = ds.ids[: args.limit] if args.limit else ds.ids
         det = StereoDetector(args.checkpoint or default_model_path(), device=args.device,
-                             precision=args.precision, **opts)
+                             precision=args.precision, backend=args.backend, **opts)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -14,7 +14,8 @@ Stages (timed in ``last_timing``, milliseconds):
    (s = 0.512, 636x192 for KITTI's size) shows the network a scale and an image bottom it
    never saw in training: near cars, whose box reaches the image bottom, lost 5 px of box
    bottom (models/README.md).
-2. network: one forward over the stereo pair (fastest precision the CPU offers).
+2. network: one forward over the stereo pair on the chosen backend (``backend``: auto | torch |
+   openvino | onnxruntime; :mod:`sc_ros.model.engines`), fastest precision the CPU offers.
 3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
    mapped back to camera pixels.
 4. keypoints + solve: perspective keypoint from alpha (nearest bottom vertex, no classifier);
@@ -126,7 +127,7 @@ class StereoDetector:
     """Stereo CenterNet detector.
 
     ``checkpoint``: path of a checkpoint written by ``sc-ros train``. Options (all live via
-    :meth:`set_options`, except ``precision``/``input_size``): ``score_threshold`` (centre
+    :meth:`set_options`, except ``precision``/``input_size``/``backend``): ``score_threshold`` (centre
     heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
     ``align_search_px`` (disparity pixels either side of the solved box's),
@@ -137,7 +138,7 @@ class StereoDetector:
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
-                 input_size: tuple[int, int] | None = None, **options):
+                 input_size: tuple[int, int] | None = None, backend: str = "auto", log=None, **options):
         from sc_ros.model.checkpoint import load_model
         from sc_ros.model.infer import Predictor
 
@@ -155,17 +156,12 @@ class StereoDetector:
         self.cfg = cfg
         # An explicit input_size means "fit that input" (no training-time content size).
         self.content_size = training_content_size(meta) if input_size is None else None
-        self.predictor = Predictor(model, cfg, precision=precision, device=device)
+        # backend, precision and the conversion cache: the Predictor's business (sc_ros.model.engines)
+        self.predictor = Predictor(model, cfg, precision=precision, device=device, backend=backend,
+                                   checkpoint=checkpoint, log=log)
         self.refiner = meta.get("dims_refiner")
-        if self.refiner is not None:
-            import torch
-
-            from sc_ros.model.infer import fold_batchnorm
-
-            # run like the network: its device and plan (bf16 + channels_last where the CPU has AMX)
-            plan = self.predictor.plan
-            fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
-            self.refiner = fold_batchnorm(self.refiner.to(plan.device)).to(memory_format=fmt)
+        # the refiner runs like the network: same backend, device and precision
+        self._refiner_run = self.predictor.refiner_runner(self.refiner) if self.refiner is not None else None
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_search_px": 4.0,
@@ -266,7 +262,7 @@ class StereoDetector:
             from sc_ros.model.refiner import refine
 
             dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims,
-                                  plan=self.predictor.plan)
+                                  run=self._refiner_run)
             bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from sc_ros.model.engines import BACKENDS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
@@ -25,6 +26,8 @@ class Param:
 PARAMS: tuple[Param, ...] = (
     Param("model_path", "", "Checkpoint file (.pt). Empty: the model shipped in models/.", read_only=True),
     Param("device", "cpu", "Inference device: cpu, cuda or cuda:N.", read_only=True),
+    Param("backend", "auto", "Inference engine: auto (the fastest installed here, logged at start), torch, "
+          "openvino or onnxruntime; a missing engine falls back to torch.", read_only=True, choices=BACKENDS),
     Param("input_width", 0, "Network input width in pixels (multiple of 32); 0 = the checkpoint's.",
           read_only=True, range=(0, 4096)),
     Param("input_height", 0, "Network input height in pixels (multiple of 32); 0 = the checkpoint's.",
@@ -81,6 +84,9 @@ def validate(name: str, value: Any) -> str | None:
         return f"device must be cpu, cuda or cuda:N, got {value!r}"
     return None
 
+
+# Model-load parameters (read-only) that go to the StereoDetector constructor as they are.
+DETECTOR_LOAD_OPTIONS = ("device", "backend")
 
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment",
