@@ -133,7 +133,7 @@ class Predictor:
                  checkpoint: str | os.PathLike | None = None, log: Callable[[str], None] | None = None) -> None:
         from .engines import choose_backend, stderr_log
 
-        self.log = log or stderr_log
+        self.log = log if log is not None else stderr_log
         self.plan = select_precision(precision, device)
         self.cfg = cfg
         self.backend, why = choose_backend(backend, str(device))

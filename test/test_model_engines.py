@@ -1,0 +1,219 @@
+"""Inference backends (sc_ros.model.engines via the Predictor): parity with torch fp32, the
+conversion cache, the auto rule and the fallback when an engine package is missing.
+
+Tolerances: head outputs within ``REL_TOL`` (1e-3) of each head's own output scale (the export
+check's rule); detections of the shipped model: same count and classes, scores within 1e-4,
+boxes within 0.05 px, locations within 0.01 m, dims within 1e-3 m, yaw within 1e-3 rad
+(measured: 2e-7, 5e-3 px, 6e-4 m, 4e-5 m, 3e-6 rad).
+"""
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from sc_ros.data.crops import CROP_H, CROP_W, N_SCALARS
+from sc_ros.model import engines
+from sc_ros.model.checkpoint import load_model, save_checkpoint
+from sc_ros.model.config import ModelConfig
+from sc_ros.model.export import REL_TOL
+from sc_ros.model.infer import Predictor, cpu_has_fast_bf16
+from sc_ros.model.network import StereoCenterNet, images_to_tensor
+from sc_ros.model.refiner import DimsRefiner, RefinerConfig
+
+torch.set_num_threads(2)
+W, H = 128, 64
+ENGINE_BACKENDS = ("openvino", "onnxruntime")
+
+
+def _small_checkpoint(path, seed: int = 0):
+    """A random ResNet-18 at 128x64 with a random (non-zero output) box refiner."""
+    torch.manual_seed(seed)
+    cfg = ModelConfig(input_width=W, input_height=H)
+    ref = DimsRefiner(RefinerConfig(apply=("h", "w", "l"), boxes=True))
+    torch.nn.init.normal_(ref.fc[-1].weight, std=0.01)
+    extra = {"dims_refiner": {"config": ref.cfg.to_dict(), "state": ref.state_dict(), "trained": {}}}
+    return save_checkpoint(path, StereoCenterNet(cfg), cfg, extra=extra)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    return _small_checkpoint(tmp_path_factory.mktemp("engines") / "small.pt")
+
+
+class Lines(list):
+    def __call__(self, msg: str) -> None:
+        self.append(msg)
+
+
+def _pair(seed: int = 1, b: int = 1):
+    g = np.random.default_rng(seed)
+    return (images_to_tensor(list(g.integers(0, 256, (b, H, W, 3), dtype=np.uint8))),
+            images_to_tensor(list(g.integers(0, 256, (b, H, W, 3), dtype=np.uint8))))
+
+
+def _rel(got: torch.Tensor, want: torch.Tensor) -> float:
+    return float((got - want).abs().max() / want.abs().max().clamp(min=1e-12))
+
+
+@pytest.mark.parametrize("backend", ENGINE_BACKENDS)
+def test_head_and_refiner_outputs_match_torch_fp32(small, backend):
+    model, meta = load_model(small)
+    ref = Predictor(model, meta["config"], precision="fp32", backend="torch")
+    log = Lines()
+    eng = Predictor(model, meta["config"], precision="fp32", backend=backend, checkpoint=small, log=log)
+    assert eng.backend == backend and eng.name == f"{backend} f32"
+    assert len(log) == 1 and backend in log[0]
+    left, right = _pair(b=2)  # batch 2: the graph's batch axis is dynamic
+    want, got = ref.forward(left, right), eng.forward(left, right)
+    assert set(got) == set(want)
+    for name in want:
+        assert got[name].shape == want[name].shape and got[name].dtype == torch.float32
+        assert _rel(got[name], want[name]) <= REL_TOL, name
+    # the refiner runs on the same backend, any batch size
+    g = torch.Generator().manual_seed(3)
+    crops = torch.rand(5, 6, CROP_H, CROP_W, generator=g) * 2 - 1
+    scalars = torch.randn(5, N_SCALARS, generator=g)
+    r_want = ref.refiner_runner(meta["dims_refiner"])(crops, scalars)
+    r_got = eng.refiner_runner(meta["dims_refiner"])(crops, scalars)
+    assert r_got.shape == r_want.shape == (5, 9)
+    assert _rel(r_got, r_want) <= REL_TOL
+
+
+@pytest.fixture(scope="module")
+def shipped_frames():
+    from sc_ros.data.synth import SynthStereoSource
+
+    src = SynthStereoSource(seed=11, n_frames=2)
+    return [src[i] for i in range(2)]
+
+
+@pytest.mark.parametrize("backend", ENGINE_BACKENDS)
+def test_shipped_model_gives_the_same_detections(shipped_frames, backend):
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
+
+    want_det = StereoDetector(default_model_path(), precision="fp32", backend="torch")
+    got_det = StereoDetector(default_model_path(), precision="fp32", backend=backend)
+    assert got_det.predictor.backend == backend
+    n = 0
+    for f in shipped_frames:
+        want = want_det.detect(f.left, f.right, f.camera)
+        got = got_det.detect(f.left, f.right, f.camera)
+        assert [o.cls for o in got] == [o.cls for o in want]
+        for a, b in zip(got, want):
+            assert abs(a.score - b.score) <= 1e-4
+            np.testing.assert_allclose(a.box_left, b.box_left, atol=0.05)
+            np.testing.assert_allclose(a.box_right, b.box_right, atol=0.05)
+            np.testing.assert_allclose(a.location, b.location, atol=0.01)
+            np.testing.assert_allclose(a.dims, b.dims, atol=1e-3)
+            assert abs(a.rotation_y - b.rotation_y) <= 1e-3
+            assert (a.occluded, a.refined) == (b.occluded, b.refined)
+        n += len(want)
+    assert n > 0
+
+
+def _cache_files(d, suffix):
+    return sorted(p for p in (d / ".engine_cache").glob(f"*{suffix}"))
+
+
+@pytest.mark.parametrize("backend", ENGINE_BACKENDS)
+def test_conversion_cache_reused_invalidated_and_rebuilt_when_corrupt(tmp_path, monkeypatch, backend):
+    monkeypatch.delenv("SC_ROS_ENGINE_CACHE", raising=False)
+    ckpt = _small_checkpoint(tmp_path / "m.pt")
+    left, right = _pair()
+
+    def predictor():
+        model, meta = load_model(ckpt)
+        log = Lines()
+        p = Predictor(model, meta["config"], precision="fp32", backend=backend, checkpoint=ckpt, log=log)
+        return p, log
+
+    first, _ = predictor()
+    assert first.cache_reused is False
+    want = first.forward(left, right)
+    art = ".onnx" if backend == "onnxruntime" else ".bin"
+    files = _cache_files(tmp_path, art)
+    assert len(files) == 1 and "-net-128x64-" in files[0].name and backend in files[0].name
+    mtime = files[0].stat().st_mtime_ns
+    # a restart reuses the conversion
+    again, _ = predictor()
+    assert again.cache_reused is True and files[0].stat().st_mtime_ns == mtime
+    # a corrupt artefact is rebuilt, not trusted
+    raw = bytearray(files[0].read_bytes())
+    raw[len(raw) // 2: len(raw) // 2 + 64] = b"\xff" * 64
+    files[0].write_bytes(bytes(raw))
+    fixed, log = predictor()
+    assert fixed.cache_reused is False and any("corrupt" in m for m in log)
+    for k, v in fixed.forward(left, right).items():
+        torch.testing.assert_close(v, want[k])
+    # a corrupt manifest too
+    manifest = files[0].with_suffix(".json")
+    manifest.write_text("{not json")
+    fixed2, log = predictor()
+    assert fixed2.cache_reused is False and any("corrupt" in m for m in log)
+    # a changed checkpoint is a new key: converted again, its own outputs
+    _small_checkpoint(ckpt, seed=1)
+    changed, _ = predictor()
+    assert changed.cache_reused is False
+    assert len(_cache_files(tmp_path, art)) == 2
+    model, meta = load_model(ckpt)
+    ref = Predictor(model, meta["config"], precision="fp32", backend="torch").forward(left, right)
+    got = changed.forward(left, right)
+    assert all(_rel(got[k], ref[k]) <= REL_TOL for k in ref)
+    assert not list((tmp_path / ".engine_cache").glob(".*"))  # no temporary folders left behind
+
+
+def test_cache_dir_override_and_model_without_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("SC_ROS_ENGINE_CACHE", str(tmp_path / "cache"))
+    torch.manual_seed(0)
+    cfg = ModelConfig(input_width=W, input_height=H)
+    p = Predictor(StereoCenterNet(cfg), cfg, precision="fp32", backend="onnxruntime", log=Lines())
+    assert p.backend == "onnxruntime"
+    names = [f.name for f in (tmp_path / "cache").glob("*.onnx")]
+    assert len(names) == 1 and names[0].startswith("model-")  # keyed by the state dict's hash
+
+
+@pytest.mark.parametrize("missing", ENGINE_BACKENDS)
+def test_missing_engine_falls_back_to_torch_with_one_log_line(small, monkeypatch, missing):
+    monkeypatch.setitem(sys.modules, missing, None)  # what an absent package looks like to import
+    model, meta = load_model(small)
+    log = Lines()
+    p = Predictor(model, meta["config"], precision="fp32", backend=missing, checkpoint=small, log=log)
+    assert p.backend == "torch"
+    assert len(log) == 1 and "not installed" in log[0] and f"pip install {missing}" in log[0]
+    left, right = _pair()
+    assert set(p.forward(left, right)) == set(meta["config"].head_spec())
+
+
+def test_auto_rule(monkeypatch):
+    monkeypatch.delenv("SC_ROS_BACKEND", raising=False)
+    assert engines.choose_backend("auto", "cuda")[0] == "torch"
+    assert engines.choose_backend("auto", "cpu")[0] == "openvino"
+    monkeypatch.setitem(sys.modules, "openvino", None)
+    assert engines.choose_backend("auto", "cpu")[0] == ("torch" if cpu_has_fast_bf16() else "onnxruntime")
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)
+    assert engines.choose_backend("auto", "cpu")[0] == "torch"
+    monkeypatch.setenv("SC_ROS_BACKEND", "openvino")  # the pin still falls back when absent
+    name, why = engines.choose_backend("auto", "cpu")
+    assert name == "torch" and "SC_ROS_BACKEND=openvino" in why and "not installed" in why
+    monkeypatch.setenv("SC_ROS_BACKEND", "tensorflow")
+    with pytest.raises(ValueError, match="SC_ROS_BACKEND"):
+        engines.choose_backend("auto", "cpu")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        engines.choose_backend("tvm", "cpu")
+    assert engines.choose_backend("openvino", "cuda:0")[0] == "torch"
+
+
+def test_onnxruntime_refuses_bf16(small):
+    model, meta = load_model(small)
+    with pytest.raises(ValueError, match="fp32 only"):
+        Predictor(model, meta["config"], precision="bf16", backend="onnxruntime", checkpoint=small, log=Lines())
+
+
+def test_backend_parameter_and_options():
+    from sc_ros.pipeline.params import BY_NAME, validate
+
+    p = BY_NAME["backend"]
+    assert p.read_only and p.default == "auto" and set(p.choices) == set(engines.BACKENDS)
+    assert "one of" in validate("backend", "tensorrt")
