@@ -51,8 +51,7 @@ def _stage_records(prefix: str, det: StereoDetector, frames, trained: bool) -> l
         rows.append(dict(det.last_timing))
     med = {k: statistics.median(r[k] for r in rows) for k in STAGES}
     objs = statistics.median(r["objects"] for r in rows)
-    detail = dict(objects_per_frame=objs, trained_model=trained, frames=FRAMES, precision=det.predictor.plan.name
-                  if hasattr(det.predictor.plan, "name") else str(det.predictor.plan))
+    detail = dict(objects_per_frame=objs, trained_model=trained, frames=FRAMES, precision=det.predictor.name)
     recs = [record(f"{prefix}.{k}_ms_1280x384", med[k], "ms", None, "lower", None, **detail) for k in STAGES]
     recs.append(record(f"{prefix}.postprocess_fraction", (med["total"] - med["network"] - med["preprocess"])
                        / med["network"], "fraction", 0.10, "lower", f"{prefix}.network_ms_1280x384", **detail))
