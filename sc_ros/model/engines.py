@@ -244,17 +244,18 @@ class OvRunner:
             return [np.array(self.request.get_tensor(o).data, copy=True) for o in self.outputs]
 
 
-def build_engine(backend: str, precision: str, module, inputs: Sequence, input_names: Sequence[str],
+def build_engine(backend: str, precision: str, module: Callable, inputs: Sequence, input_names: Sequence[str],
                  output_names: Sequence[str], cache_dir: Path, key: str, device: str = "cpu",
                  threads: int = 0, log: Log = stderr_log):
-    """Convert ``module`` (cached under ``key``) and load it: ``(runner, reused_cache)``.
+    """Convert the module ``module()`` makes (called on a cache miss only; cached under ``key``)
+    and load it: ``(runner, reused_cache)``.
 
     A cached artefact that verifies but does not load (e.g. written by another engine version)
     is rebuilt once."""
     from .export import onnx_to_openvino, write_onnx
 
     def build(tmp: Path) -> list[Path]:
-        onnx_path = write_onnx(module, inputs, input_names, output_names, tmp / f"{key}.onnx")
+        onnx_path = write_onnx(module(), inputs, input_names, output_names, tmp / f"{key}.onnx")
         if backend == "onnxruntime":
             return [onnx_path]
         xml = onnx_to_openvino(onnx_path, tmp / f"{key}.xml")

@@ -143,24 +143,22 @@ class Predictor:
         self._checkpoint = Path(checkpoint) if checkpoint is not None else None
         self._hash: str | None = None
         self._engines: dict[tuple[int, int], object] = {}
-        if self.backend != "torch":
-            self.engine_precision = engine_precision(self.backend, precision)
-            self.plan = select_precision("fp32", "cpu")  # the torch copy is only the conversion source
-        fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
-        # The network runs with BatchNorm folded into the convs (a copy; ``model`` is unchanged).
-        self.model = fold_batchnorm(model.to(self.plan.device)).to(memory_format=fmt)
-        self._run = self.model
+        # The network runs with BatchNorm folded into the convs (a copy; ``model`` is unchanged). An
+        # engine needs the folded copy only to convert: on a cache hit it is never made.
+        self._source = model
+        self.model: torch.nn.Module | None = None
         self._input_dtype = torch.float32
         if self.backend != "torch":
+            self.engine_precision = engine_precision(self.backend, precision)
             try:  # convert (or load from the cache) now, so the first frame pays nothing
                 self._engine(cfg.input_height, cfg.input_width)
             except Exception as e:  # noqa: BLE001 - any engine failure: the torch path still works
                 why = f"backend {self.backend}: conversion failed ({type(e).__name__}: {e}): running torch"
                 self.backend, self.engine_precision = "torch", None
-                self.plan = select_precision(precision, device)
-                self.model = fold_batchnorm(model.to(self.plan.device)).to(
-                    memory_format=torch.channels_last if self.plan.channels_last else torch.contiguous_format)
-                self._run = self.model
+        if self.backend == "torch":
+            fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
+            self.model = fold_batchnorm(model.to(self.plan.device)).to(memory_format=fmt)
+        self._run = self.model
         cache = "" if self.cache_reused is None else (", conversion cached" if self.cache_reused else ", converted")
         self.log(f"inference backend {self.name}{cache}: {why}")
         if compile and self.backend == "torch":
@@ -178,11 +176,11 @@ class Predictor:
         from .engines import CACHE_FORMAT, file_sha256, state_sha256
 
         if self._hash is None:
-            self._hash = file_sha256(self._checkpoint) if self._checkpoint else state_sha256(self.model)
+            self._hash = file_sha256(self._checkpoint) if self._checkpoint else state_sha256(self._source)
         stem = self._checkpoint.stem if self._checkpoint else "model"
         return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{self.engine_precision}-v{CACHE_FORMAT}"
 
-    def _build(self, module: torch.nn.Module, inputs, input_names, output_names, key: str):
+    def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str):
         from .engines import build_engine, cache_dir_for
 
         runner, reused = build_engine(self.backend, self.engine_precision, module, inputs, input_names,
@@ -197,9 +195,12 @@ class Predictor:
         if runner is None:
             from .export import ExportWrapper
 
-            wrapper = ExportWrapper(self.model.float().to(memory_format=torch.contiguous_format), self.cfg)
+            def wrapper() -> ExportWrapper:
+                return ExportWrapper(fold_batchnorm(self._source.cpu()).float(), self.cfg)
+
             example = (torch.zeros(1, 3, h, w), torch.zeros(1, 3, h, w))
-            runner = self._build(wrapper, example, ("left", "right"), wrapper.names, self._key("net", w, h))
+            runner = self._build(wrapper, example, ("left", "right"), tuple(self.cfg.head_spec()),
+                                 self._key("net", w, h))
             self._engines[(h, w)] = runner
         return runner
 
@@ -212,9 +213,9 @@ class Predictor:
             try:
                 from sc_ros.data.crops import CROP_H, CROP_W, N_SCALARS
 
-                m = fold_batchnorm(refiner.cpu()).float()
                 example = (torch.zeros(2, 6, CROP_H, CROP_W), torch.zeros(2, N_SCALARS))
-                runner = self._build(m, example, ("crops", "scalars"), ("out",), self._key("refiner", CROP_W, CROP_H))
+                runner = self._build(lambda: fold_batchnorm(refiner.cpu()).float(), example, ("crops", "scalars"),
+                                     ("out",), self._key("refiner", CROP_W, CROP_H))
 
                 def run_engine(crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
                     feeds = {"crops": np.ascontiguousarray(crops.float().cpu().numpy()),
