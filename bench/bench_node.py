@@ -3,8 +3,11 @@
 The node runs in its own process; a client publishes one stereo set at a time (1280x384,
 so no queueing) and measures end-to-end latency from the publish of the right image to the
 receipt of the Detection3DArray. Overhead = end-to-end latency - the pipeline's own time
-for that frame, taken from the node's diagnostics (``pipeline_ms_median`` over the same
-frames). Medians and p95 over the run; real DDS on localhost with the SHM profile.
+**for that frame**, paired by stamp from the node's ``~/timing`` message of the frame (a
+median taken over other frames is not a measurement: it gave -63.9 ms once). The pipeline
+interval lies inside the client's publish-to-receipt interval, so each difference is >= 0 by
+construction (``overhead_ms_min`` checks it). Medians and p95 over the run; real DDS on
+localhost with the SHM profile; the node's default backend (``auto``).
 """
 
 from __future__ import annotations
@@ -31,11 +34,21 @@ def main() -> None:
         if not trained:
             params.update(score_threshold=0.0, max_detections=20)
         env = node_env()
+        env.pop("SC_ROS_BACKEND", None)  # the product default: auto
         node = NodeProcess(env, params)
         client = Client(env)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        timing: dict[int, dict[str, str]] = {}
+
+        def on_timing(m) -> None:
+            timing[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = {
+                kv.key: kv.value for kv in m.status[0].values}
+
+        client.node.create_subscription(DiagnosticArray, "stereo_centernet/timing", on_timing, 50)
         try:
             assert client.wait_connected(60), node.output()
-            e2e = []
+            e2e, pipe = [], []
             for i in range(FRAMES + 2):
                 f = stereo_frame(10_000 + i, 1280, 384)
                 n = len(client.det3d)
@@ -45,23 +58,30 @@ def main() -> None:
                 client.pub["right_image"].publish(f["right_image"])
                 if not client.spin_until(lambda n=n: len(client.det3d) > n, 30):
                     raise RuntimeError("no detections from the node: " + node.output()[-2000:])
+                h = f["left_image"].header
+                stamp = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+                if not client.spin_until(lambda s=stamp: s in timing, 10):
+                    raise RuntimeError(f"no ~/timing for frame {stamp}: " + node.output()[-2000:])
                 if i >= 2:  # the first frames warm up the model
                     e2e.append((client.det3d_times[-1] - t_pub) / 1e6)
+                    pipe.append(float(timing[stamp]["pipeline_ms"]))
+                    backend = timing[stamp].get("backend", "?")
                 client.spin(0.2)
             client.spin(1.0)
             diag = client.last_diag_values()
         finally:
             client.close()
             node.stop()
-    pipe = float(diag["pipeline_ms_median"])
-    over = sorted(x - pipe for x in e2e)
+    over = sorted(x - p for x, p in zip(e2e, pipe))  # paired per frame
     med = statistics.median(over)
     p95 = over[int(0.95 * (len(over) - 1))]
-    detail = dict(frames=len(e2e), e2e_ms_median=statistics.median(e2e), pipeline_ms_median=pipe,
-                  trained_model=trained, size="1280x384")
+    detail = dict(frames=len(e2e), e2e_ms_median=statistics.median(e2e), pipeline_ms_median=statistics.median(pipe),
+                  diag_pipeline_ms_median=float(diag.get("pipeline_ms_median", "nan")), backend=backend,
+                  trained_model=trained, size="1280x384", paired="per frame, by stamp (~/timing)")
     write_results("node", [
         record("node.overhead_ms_median", med, "ms", 5.0, "lower", None, **detail),
-        record("node.overhead_ms_p95", p95, "ms", None, "lower", None, **detail),
+        record("node.overhead_ms_p95", p95, "ms", 15.0, "lower", None, **detail),
+        record("node.overhead_ms_min", over[0], "ms", None, "lower", None, **detail),
     ])
 
 

@@ -4,7 +4,9 @@ Inputs (relative, remappable): ``left/image_rect``, ``left/camera_info``,
 ``right/image_rect``, ``right/camera_info``. Outputs: ``detections_3d``
 (vision_msgs/Detection3DArray), ``~/markers`` (MarkerArray), ``~/detections_2d``
 (Detection2DArray, left boxes), ``label_info`` (LabelInfo, transient local),
-``~/debug_image`` (only rendered while subscribed) and ``/diagnostics``.
+``~/debug_image`` (only rendered while subscribed), ``/diagnostics`` and ``~/timing``
+(diagnostic_msgs/DiagnosticArray per processed frame, header = the frame's: its own
+pipeline and stage times, for per-frame latency accounting).
 
 Threading: subscription callbacks only feed the synchroniser; a worker thread runs the
 detector on the newest synchronised set. A set that arrives while the worker is busy
@@ -177,6 +179,7 @@ class StereoCenterNetCore:
             "debug": n.create_publisher(Image, "~/debug_image", 2),
             "label_info": n.create_publisher(LabelInfo, "label_info", latched),
             "diag": n.create_publisher(DiagnosticArray, "/diagnostics", 10),
+            "timing": n.create_publisher(DiagnosticArray, "~/timing", 50),
         }
         hdr = Image().header
         hdr.stamp = n.get_clock().now().to_msg()
@@ -287,6 +290,22 @@ class StereoCenterNetCore:
         self.out_rate.tick(time.monotonic())
         self.pipe_ms.append((t2 - t1) * 1e3)
         self.proc_ms.append((time.perf_counter() - t0) * 1e3)
+        self._publish_timing(header, det, t0, t1, t2)
+
+    def _publish_timing(self, header, det, t0: float, t1: float, t2: float) -> None:
+        """``~/timing``: this frame's own times (ms), header = the frame's left image header, so a
+        client pairs each output with its frame by stamp. ``pipeline_ms``: ``detect``;
+        ``processing_ms``: from taking the set off the queue to here (conversion, detect, publish);
+        ``<stage>_ms``: the detector's stages (``StereoDetector.last_timing``)."""
+        values = {"pipeline_ms": (t2 - t1) * 1e3, "processing_ms": (time.perf_counter() - t0) * 1e3}
+        for k, v in (getattr(det, "last_timing", None) or {}).items():
+            if k != "objects":
+                values[f"{k}_ms"] = v
+        kv = [KeyValue(key=k, value=f"{v:.3f}") for k, v in values.items()]
+        kv.append(KeyValue(key="backend", value=str(getattr(getattr(det, "predictor", None), "name", "?"))))
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{self.node.get_fully_qualified_name()}: frame timing",
+                              hardware_id=self.p["device"], values=kv)
+        self.pubs["timing"].publish(DiagnosticArray(header=header, status=[st]))
 
     # ---- diagnostics ------------------------------------------------------------------
     def _check_camera_info(self, now: float) -> None:
