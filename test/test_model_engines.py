@@ -156,7 +156,8 @@ def test_conversion_cache_reused_invalidated_and_rebuilt_when_corrupt(tmp_path, 
     _small_checkpoint(ckpt, seed=1)
     changed, _ = predictor()
     assert changed.cache_reused is False
-    assert len(_cache_files(tmp_path, art)) == 2
+    now = _cache_files(tmp_path, art)
+    assert len(now) == 1 and now[0].name != files[0].name  # the old version's conversion is gone
     model, meta = load_model(ckpt)
     ref = Predictor(model, meta["config"], precision="fp32", backend="torch").forward(left, right)
     got = changed.forward(left, right)

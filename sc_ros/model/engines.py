@@ -11,7 +11,7 @@ Backends (``BACKENDS``):
 - ``onnxruntime``: ONNX Runtime, fp32; on ``device`` cuda[:N] its TensorRT and CUDA execution
   providers where that onnxruntime build has them (CPU provider otherwise and always last).
 
-``auto`` (the product default) resolves by this rule (measured, models/README.md "Inference
+``auto`` (the product default) resolves by this rule (measured, README.md "Inference
 backends"):
 
 1. ``SC_ROS_BACKEND`` in the environment, if set (pins a deployment; the test suite pins torch
@@ -31,7 +31,8 @@ OpenVINO) are written once into ``.engine_cache/`` beside the checkpoint, or the
 dir (``$XDG_CACHE_HOME/sc_ros/engines``, default ``~/.cache/sc_ros/engines``) where that
 folder is not writable; ``SC_ROS_ENGINE_CACHE`` overrides both. The file names are the key:
 checkpoint SHA-256, the part (``net`` / ``refiner``), input size, backend, precision and
-``CACHE_FORMAT``. A JSON manifest holding every artefact's SHA-256 is written last (all files
+``CACHE_FORMAT``; beside the checkpoint, conversions of its earlier versions (other hashes)
+are removed when a new one is written. A JSON manifest holding every artefact's SHA-256 is written last (all files
 go to a temporary folder first and are renamed into place), so a half-written or altered
 artefact fails verification and is rebuilt, never loaded.
 """
@@ -42,6 +43,7 @@ import hashlib
 import importlib
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -155,6 +157,19 @@ def cache_dir_for(checkpoint: str | os.PathLike | None) -> Path:
     d = user_cache_dir()
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def prune_stale(cache_dir: Path, stem: str, sha: str) -> list[Path]:
+    """Remove the artefacts of earlier versions of checkpoint ``stem`` (other hashes) from the
+    folder beside it: a retrained checkpoint leaves no dead conversions. Returns what went."""
+    pat = re.compile(rf"^{re.escape(stem)}-([0-9a-f]{{16}})-")
+    gone = []
+    for p in cache_dir.iterdir():
+        m = pat.match(p.name)
+        if m and m.group(1) != sha[:16] and p.is_file():
+            p.unlink(missing_ok=True)
+            gone.append(p)
+    return gone
 
 
 def _verified(manifest: Path) -> list[Path] | None:

@@ -181,11 +181,14 @@ class Predictor:
         return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{self.engine_precision}-v{CACHE_FORMAT}"
 
     def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str):
-        from .engines import build_engine, cache_dir_for
+        from .engines import build_engine, cache_dir_for, prune_stale
 
+        cache_dir = cache_dir_for(self._checkpoint)
         runner, reused = build_engine(self.backend, self.engine_precision, module, inputs, input_names,
-                                      output_names, cache_dir_for(self._checkpoint), key, self.device,
-                                      torch.get_num_threads(), self.log)
+                                      output_names, cache_dir, key, self.device, torch.get_num_threads(), self.log)
+        beside = self._checkpoint is not None and cache_dir == self._checkpoint.resolve().parent / ".engine_cache"
+        if not reused and beside:
+            prune_stale(cache_dir, self._checkpoint.stem, self._hash)
         if self.cache_reused is None:
             self.cache_reused = reused
         return runner
