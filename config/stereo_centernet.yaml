@@ -9,6 +9,8 @@
     model_path: ''
     # Inference device: cpu, cuda or cuda:N. (read-only)
     device: cpu
+    # Inference engine: auto (the fastest installed here, logged at start), torch, openvino or onnxruntime; a missing engine falls back to torch. (read-only)
+    backend: auto
     # Fixed network input width in pixels (multiple of 32); 0 = camera-normalised input (the
     # default: focal length resampled to the model's training focal). (read-only)
     input_width: 0

@@ -12,7 +12,8 @@ Stages (timed in ``last_timing``, milliseconds):
    own scale. KITTI's 1242x375 becomes 621x188 in a 640x192 input, as the stage-6 model was
    trained; a 1280x720 camera with fx 700 becomes 660x371 in 672x384. An explicit
    ``input_size`` instead fits every image into that fixed input (benchmarks, export).
-2. network: one forward over the stereo pair (fastest precision the CPU offers).
+2. network: one forward over the stereo pair on the chosen backend (``backend``: auto | torch |
+   openvino | onnxruntime; :mod:`sc_ros.model.engines`), fastest precision the CPU offers.
 3. decode: centre peaks, left/right boxes, dims, alpha, vertices (network-input pixels),
    mapped back to camera pixels.
 4. keypoints + solve: perspective keypoint from alpha (nearest bottom vertex, no classifier);
@@ -115,7 +116,7 @@ class StereoDetector:
     """Stereo CenterNet detector.
 
     ``checkpoint``: path of a checkpoint written by ``sc-ros train``. Options (all live via
-    :meth:`set_options`, except ``precision``/``input_size``): ``score_threshold`` (centre
+    :meth:`set_options`, except ``precision``/``input_size``/``backend``): ``score_threshold`` (centre
     heatmap, default from the checkpoint, 0.25), ``keypoint_threshold`` (vertex heatmap,
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
     ``align_window_fraction`` / ``align_window_min_m`` (the alignment's depth window: the solved
@@ -129,7 +130,7 @@ class StereoDetector:
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
-                 input_size: tuple[int, int] | None = None, **options):
+                 input_size: tuple[int, int] | None = None, backend: str = "auto", log=None, **options):
         from sc_ros.model.checkpoint import load_model
         from sc_ros.model.infer import Predictor
 
@@ -149,17 +150,12 @@ class StereoDetector:
         self.fixed_input = input_size is not None
         self.train_focal = training_focal(meta)
         self.last_input: InputPlan | None = None
-        self.predictor = Predictor(model, cfg, precision=precision, device=device)
+        # backend, precision and the conversion cache: the Predictor's business (sc_ros.model.engines)
+        self.predictor = Predictor(model, cfg, precision=precision, device=device, backend=backend,
+                                   checkpoint=checkpoint, log=log)
         self.refiner = meta.get("dims_refiner")
-        if self.refiner is not None:
-            import torch
-
-            from sc_ros.model.infer import fold_batchnorm
-
-            # run like the network: its device and plan (bf16 + channels_last where the CPU has AMX)
-            plan = self.predictor.plan
-            fmt = torch.channels_last if plan.channels_last else torch.contiguous_format
-            self.refiner = fold_batchnorm(self.refiner.to(plan.device)).to(memory_format=fmt)
+        # the refiner runs like the network: same backend, device and precision
+        self._refiner_run = self.predictor.refiner_runner(self.refiner) if self.refiner is not None else None
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_window_fraction": 0.15,
@@ -275,7 +271,7 @@ class StereoDetector:
             from sc_ros.model.refiner import refine
 
             dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims,
-                                  plan=self.predictor.plan)
+                                  run=self._refiner_run)
             bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
