@@ -17,8 +17,9 @@ $(STAMPS)/venv:
 	$(PYTHON) -m venv $(VENV)
 	@mkdir -p $(STAMPS) && touch $@
 
-$(STAMPS)/requirements: requirements.txt $(STAMPS)/venv
+$(STAMPS)/requirements: requirements.txt requirements-nodeps.txt $(STAMPS)/venv
 	$(PIP) install -q --disable-pip-version-check -r requirements.txt
+	$(PIP) install -q --disable-pip-version-check --no-deps -r requirements-nodeps.txt
 	@touch $@
 
 $(STAMPS)/vision_msgs: $(STAMPS)/requirements interfaces/build_vision_msgs.sh interfaces/requirements-build.txt $(wildcard interfaces/vision_msgs/msg/*.msg) interfaces/vision_msgs/CMakeLists.txt

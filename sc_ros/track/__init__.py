@@ -1,0 +1,19 @@
+"""3D multi-object tracking of detector output (numpy + scipy only; no ROS, no torch).
+
+``Tracker`` (tracker.py): per class, a constant-velocity Kalman filter on the ground plane
+(kalman.py) and Hungarian association on bird's-eye-view centre distance; camera frame, or an
+odometry-compensated frame when ego poses are given.
+"""
+
+from sc_ros.track.tracker import (
+                                  CLASS_PARAM_NAMES,
+                                  DEFAULT_CLASS_PARAMS,
+                                  TRACKED_CLASSES,
+                                  ClassParams,
+                                  Track,
+                                  Tracker,
+                                  TrackerConfig,
+)
+
+__all__ = ["CLASS_PARAM_NAMES", "DEFAULT_CLASS_PARAMS", "TRACKED_CLASSES", "ClassParams", "Track", "Tracker",
+           "TrackerConfig"]

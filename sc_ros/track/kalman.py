@@ -1,0 +1,82 @@
+"""Constant-velocity Kalman filter on the ground plane, batched over tracks (numpy only).
+
+State per track (6,): ``(x, z, yaw, vx, vz, yaw_rate)`` in metres, radians, m/s and rad/s,
+in the tracking frame (the camera frame, or the first camera frame of an odometry-compensated
+run; ``x`` right, ``z`` forward, ``yaw`` = KITTI ``rotation_y`` about the vertical axis).
+Measurement (3,): ``(x, z, yaw)``.
+
+Motion model: each of the three coordinates moves at constant velocity, disturbed by white
+acceleration noise of spectral density ``q`` (m^2/s^3 for x and z, rad^2/s^3 for yaw), which
+gives the usual discretisation over ``dt`` seconds::
+
+    F = [[I, dt I], [0, I]]      Q_axis = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
+
+Every function takes stacked arrays (``N`` tracks) so that a frame costs a handful of numpy
+calls whatever the number of tracks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STATE_DIM, MEAS_DIM = 6, 3
+H = np.concatenate([np.eye(3), np.zeros((3, 3))], axis=1)  # measurement matrix (3, 6)
+
+
+def transition(dt: float) -> np.ndarray:
+    """State transition matrix F (6, 6) over ``dt`` seconds."""
+    F = np.eye(STATE_DIM)
+    F[0, 3] = F[1, 4] = F[2, 5] = dt
+    return F
+
+
+def process_noise(dt: float, q_pos: np.ndarray, q_yaw: np.ndarray) -> np.ndarray:
+    """Process noise Q (N, 6, 6) over ``dt`` seconds for per-track densities ``q_pos`` (N,)
+    (m^2/s^3, shared by x and z) and ``q_yaw`` (N,) (rad^2/s^3)."""
+    q_pos, q_yaw = np.atleast_1d(q_pos).astype(np.float64), np.atleast_1d(q_yaw).astype(np.float64)
+    q = np.stack([q_pos, q_pos, q_yaw], axis=1)                  # (N, 3)
+    Q = np.zeros((len(q), STATE_DIM, STATE_DIM))
+    i = np.arange(3)
+    Q[:, i, i] = q * dt ** 3 / 3.0
+    Q[:, i, i + 3] = Q[:, i + 3, i] = q * dt ** 2 / 2.0
+    Q[:, i + 3, i + 3] = q * dt
+    return Q
+
+
+def predict(x: np.ndarray, P: np.ndarray, dt: float, q_pos: np.ndarray, q_yaw: np.ndarray):
+    """Predicted (x, P) after ``dt`` seconds: ``x' = F x``, ``P' = F P F^T + Q``.
+    ``x`` (N, 6), ``P`` (N, 6, 6)."""
+    F = transition(dt)
+    return x @ F.T, F @ P @ F.T + process_noise(dt, q_pos, q_yaw)
+
+
+def innovation_cov(P: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Innovation covariance S = H P H^T + R (N, 3, 3) for measurement noise ``R`` (N, 3, 3)."""
+    return P[:, :3, :3] + R
+
+
+def update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
+    """Kalman update of (x (N, 6), P (N, 6, 6)) with measurements ``z`` (N, 3) of noise ``R``
+    (N, 3, 3). The yaw residual is taken as given (the caller unwraps the measured yaw to the
+    predicted one first). Joseph form, so P stays symmetric positive semi-definite."""
+    S = innovation_cov(P, R)
+    PHt = P[:, :, :3]                                            # P H^T (N, 6, 3)
+    K = np.linalg.solve(S, PHt.transpose(0, 2, 1)).transpose(0, 2, 1)   # P H^T S^-1 (S symmetric)
+    y = z - x[:, :3]
+    x_new = x + np.einsum("nij,nj->ni", K, y)
+    IKH = np.eye(STATE_DIM)[None] - K @ H[None]
+    P_new = IKH @ P @ IKH.transpose(0, 2, 1) + K @ R @ K.transpose(0, 2, 1)
+    return x_new, P_new
+
+
+def initial_state(z: np.ndarray, R: np.ndarray, vel_sigma: np.ndarray, yaw_rate_sigma: np.ndarray):
+    """State and covariance of new tracks from their first measurement ``z`` (N, 3): zero
+    velocity with std ``vel_sigma`` (N,) m/s and ``yaw_rate_sigma`` (N,) rad/s."""
+    n = len(z)
+    x = np.zeros((n, STATE_DIM))
+    x[:, :3] = z
+    P = np.zeros((n, STATE_DIM, STATE_DIM))
+    P[:, :3, :3] = R
+    P[:, 3, 3] = P[:, 4, 4] = np.asarray(vel_sigma, np.float64) ** 2
+    P[:, 5, 5] = np.asarray(yaw_rate_sigma, np.float64) ** 2
+    return x, P

@@ -1,0 +1,176 @@
+"""The tracker (sc_ros/track): Kalman filter, association, lifecycle, yaw flips, odometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sc_ros.geometry.object3d import Object3D
+from sc_ros.track import ClassParams, Tracker, TrackerConfig
+from sc_ros.track import kalman as kf
+
+
+def car(x, z, ry=0.0, score=0.9, cls="Car", y=1.6):
+    return Object3D(cls=cls, score=score, dims=(1.5, 1.6, 3.9), location=(x, y, z), rotation_y=ry)
+
+
+def test_predict_matches_closed_form_constant_velocity():
+    """x' = F x, P' = F P F^T + Q with Q the white-acceleration discretisation, entry by entry."""
+    x = np.array([[1.0, 20.0, 0.3, 2.0, -1.0, 0.1]])
+    P = np.diag([0.5, 0.6, 0.1, 4.0, 3.0, 0.2])[None]
+    dt, q, qy = 0.1, 2.0, 0.5
+    xp, Pp = kf.predict(x, P, dt, np.array([q]), np.array([qy]))
+    np.testing.assert_allclose(xp[0], [1.2, 19.9, 0.31, 2.0, -1.0, 0.1])
+    # x axis: [[p + dt^2 v + q dt^3/3, dt v + q dt^2/2], [., v + q dt]] with p = 0.5, v = 4
+    assert Pp[0, 0, 0] == pytest.approx(0.5 + dt * dt * 4.0 + q * dt ** 3 / 3)
+    assert Pp[0, 0, 3] == pytest.approx(dt * 4.0 + q * dt ** 2 / 2)
+    assert Pp[0, 3, 3] == pytest.approx(4.0 + q * dt)
+    assert Pp[0, 2, 2] == pytest.approx(0.1 + dt * dt * 0.2 + qy * dt ** 3 / 3)
+    assert Pp[0, 0, 1] == 0.0                       # axes stay independent
+    np.testing.assert_allclose(Pp, Pp.transpose(0, 2, 1))
+
+
+def test_update_equals_least_squares_line_without_process_noise():
+    """With q = 0 and a diffuse prior, filtering n noisy positions of a constant-velocity
+    target gives exactly the weighted least-squares line fit: the state at the last time is the
+    fit's value there and the velocity its slope (closed form)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(12) * 0.1
+    truth = np.stack([2.0 + 1.5 * t, 30.0 - 8.0 * t, 0.2 + 0.05 * t], axis=1)
+    meas = truth + rng.normal(0, [0.2, 0.5, 0.05], truth.shape)
+    Rm = np.diag([0.2, 0.5, 0.05]) ** 2
+    x, P = kf.initial_state(meas[:1], Rm[None], np.array([1e4]), np.array([1e4]))
+    for k in range(1, len(t)):
+        x, P = kf.predict(x, P, t[k] - t[k - 1], np.zeros(1), np.zeros(1))
+        x, P = kf.update(x, P, meas[k:k + 1], Rm[None])
+    A = np.stack([np.ones_like(t), t - t[-1]], axis=1)          # value at t_n, slope
+    for axis in range(3):
+        coef, *_ = np.linalg.lstsq(A, meas[:, axis], rcond=None)
+        assert x[0, axis] == pytest.approx(coef[0], abs=1e-5)
+        assert x[0, axis + 3] == pytest.approx(coef[1], abs=1e-4)
+
+
+def test_crossing_tracks_keep_their_ids():
+    """Two cars swapping lanes (their paths cross at frame 10) keep their ids throughout."""
+    tr = Tracker()
+    ids_a, ids_b = [], []
+    for k in range(21):
+        t = 0.1 * k
+        xa, xb = -2.0 + 0.2 * k, 2.0 - 0.2 * k       # 2 m/s towards each other, across the lanes
+        za, zb = 20.0 + 1.0 * k, 22.0 + 1.0 * k       # 10 m/s along the road, 2 m apart
+        out = tr.update([car(xa, za), car(xb, zb)], t)
+        by_z = {round(o.location[2] - 20.0 - k) for o in out}
+        assert by_z <= {0, 2}
+        for o in out:
+            (ids_a if abs(o.location[2] - za) < 1.0 else ids_b).append(o.track_id)
+    assert len(set(ids_a)) == 1 and len(set(ids_b)) == 1 and ids_a[0] != ids_b[0]
+    assert len(ids_a) == len(ids_b) == 20                        # confirmed from the 2nd frame
+
+
+def test_birth_and_death_counts():
+    """Birth on the min_hits-th matched frame; a confirmed track survives max_misses missed
+    frames and dies at the next; a tentative track dies at its first miss."""
+    cfg = TrackerConfig()
+    cfg.set("Car", "min_hits", 3)
+    cfg.set("Car", "max_misses", 2)
+    tr = Tracker(cfg)
+    published = [len(tr.update([car(0.0, 20.0)], 0.1 * k)) for k in range(4)]
+    assert published == [0, 0, 1, 1]
+    assert len(tr) == 1 and tr.n_confirmed == 1
+    for k in range(4, 6):                                        # two misses: still alive, coasting
+        assert tr.update([], 0.1 * k) == []
+        assert len(tr) == 1
+    tr.update([], 0.6)                                           # third miss: dead
+    assert len(tr) == 0
+    tr.update([car(5.0, 30.0)], 0.7)                             # tentative ...
+    tr.update([], 0.8)                                           # ... dies at its first miss
+    assert len(tr) == 0
+    # a spurious detection among real ones makes no published track
+    tr = Tracker(cfg)
+    n_ids = set()
+    for k in range(10):
+        dets = [car(0.0, 20.0)] + ([car(8.0, 40.0)] if k == 4 else [])
+        n_ids |= {o.track_id for o in tr.update(dets, 0.1 * k)}
+    assert len(n_ids) == 1
+
+
+def test_yaw_flip_by_pi_spawns_no_new_track():
+    tr = Tracker()
+    ids, yaws = set(), []
+    for k in range(20):
+        ry = 0.3 + (np.pi if k in (7, 8, 13) else 0.0)          # the detector flips front and back
+        out = tr.update([car(1.0, 15.0 + 0.5 * k, ry)], 0.1 * k)
+        ids |= {o.track_id for o in out}
+        yaws += [o.rotation_y for o in out]
+    assert len(ids) == 1 and len(tr) == 1
+    np.testing.assert_allclose(yaws, 0.3, atol=0.05)             # heading held through the flips
+    assert abs(out[0].yaw_rate) < 0.2
+
+
+def _pose(yaw: float, tx: float, tz: float) -> np.ndarray:
+    """Camera-to-world transform: the camera at (tx, 0, tz), turned by ``yaw`` about y."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    T[:3, 3] = [tx, 0.0, tz]
+    return T
+
+
+def test_static_scene_from_moving_rig_has_zero_velocity():
+    """Parked cars seen from a rig driving 10 m/s and turning: with the poses every track has
+    zero velocity over ground; without them the cars appear to move at the rig's speed."""
+    world = np.array([[-3.0, 1.6, 45.0], [3.5, 1.6, 40.0], [-3.0, 1.6, 52.0], [4.0, 1.6, 65.0]])
+    world_ry = np.array([0.1, 1.5, -0.2, 3.0])
+    rng = np.random.default_rng(0)
+    with_odom, without = Tracker(), Tracker()
+    for k in range(30):
+        T = _pose(0.01 * k, 0.05 * k, 1.0 * k)                   # 10 m/s at 10 Hz, yaw rate 0.1 rad/s
+        Tinv = np.linalg.inv(T)
+        dets = []
+        for p, ry in zip(world, world_ry):
+            pc = Tinv[:3, :3] @ p + Tinv[:3, 3]
+            dets.append(car(pc[0] + rng.normal(0, 0.05), pc[2] + rng.normal(0, 0.1), ry - 0.01 * k, y=pc[1]))
+        out = with_odom.update(dets, 0.1 * k, T)
+        out_rel = without.update(dets, 0.1 * k)
+    assert len(out) == 4 and len({o.track_id for o in out}) == 4
+    for o in out:
+        assert o.speed < 0.2
+        assert abs(o.yaw_rate) < 0.05
+        assert abs(o.rotation_y - (world_ry - 0.29)).min() < 0.05
+    # outputs are in the current camera frame
+    Tinv = np.linalg.inv(_pose(0.29, 1.45, 29.0))
+    cam = world @ Tinv[:3, :3].T + Tinv[:3, 3]
+    for o in out:
+        assert np.min(np.linalg.norm(cam[:, [0, 2]] - o.location[[0, 2]], axis=1)) < 0.3
+    assert np.median([o.speed for o in out_rel]) > 8.0
+
+
+def test_time_jump_back_resets_and_classes_are_separate():
+    tr = Tracker()
+    for k in range(5):
+        out = tr.update([car(0.0, 20.0), car(0.2, 20.0, cls="Pedestrian")], 1.0 + 0.1 * k)
+    assert {o.cls for o in out} == {"Car", "Pedestrian"} and len(tr) == 2   # no cross-class match
+    old = {o.track_id for o in out}
+    tr.update([car(0.0, 20.0)], 0.5)                              # back in time: all tracks reset
+    assert len(tr) == 1 and tr.n_confirmed == 0
+    out = tr.update([car(0.0, 20.0)], 0.6)
+    assert out and out[0].track_id not in old
+
+
+def test_velocity_estimate_of_a_moving_car():
+    rng = np.random.default_rng(1)
+    tr = Tracker()
+    for k in range(40):
+        out = tr.update([car(-2.0 + 0.3 * k * 0.1 + rng.normal(0, 0.1), 15.0 + 8.0 * k * 0.1 + rng.normal(0, 0.3),
+                             -np.pi / 2)], 0.1 * k)
+    assert out[0].velocity[2] == pytest.approx(8.0, abs=0.5)
+    assert out[0].velocity[0] == pytest.approx(0.3, abs=0.5)
+
+
+def test_config_set_checks_names():
+    cfg = TrackerConfig()
+    with pytest.raises(KeyError, match="gate_mm"):
+        cfg.set("Car", "gate_mm", 1.0)
+    cfg.set("*", "gate_m", 1.0)
+    assert cfg.params("Car").gate_m == 1.0 and cfg.params("Van").gate_m == 1.0
+    assert isinstance(ClassParams().min_hits, int)
