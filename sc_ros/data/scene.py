@@ -72,10 +72,11 @@ class Ground:
     e_a: np.ndarray         # road lateral axis (to the right)
     e_b: np.ndarray         # road axis (ahead)
     psi: float = 0.0        # road yaw (radians)
+    b_origin: float = 0.0   # road coordinate b of the camera's foot point (a drive moves it; data/sequence.py)
 
     def point(self, a, b) -> np.ndarray:
         """Ground points (..., 3) at road coordinates (a, b)."""
-        a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+        a, b = np.asarray(a, np.float64), np.asarray(b, np.float64) - self.b_origin
         o = -self.height * self.up
         return o + a[..., None] * self.e_a + b[..., None] * self.e_b
 
@@ -357,9 +358,16 @@ class _Background:
         )
 
 
-def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: SceneConfig) -> dict:
-    """Ground strips, buildings and the lateral layout (returned for object placement)."""
+def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: SceneConfig,
+            travel: float = 0.0) -> dict:
+    """Ground strips, buildings and the lateral layout (returned for object placement).
+
+    ``travel``: metres a drive will move the camera along the road (data/sequence.py); buildings
+    and the skyline extend by it, so that the same ``rng`` state gives the same world for every
+    camera position ``scene.ground.b_origin``, while the ground's extent and every face's
+    texture level follow the camera (distances are taken from ``b_origin``)."""
     g = scene.ground
+    bo = g.b_origin
     bg = _Background()
     u = rng.uniform
     road = bank.roads[int(rng.integers(0, len(bank.roads)))]
@@ -369,7 +377,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
     a_left = -(ego + 0.5) * lw - rng.normal(0.0, 0.25)
     a_right = a_left + n * lw
     kind = rng.choice(["city", "residential", "open"], p=[0.45, 0.35, 0.2])
-    b0, b1, b_far = -3.0, 320.0, 3000.0
+    b0, b1, b_far = bo - 3.0, bo + 320.0, bo + 3000.0
     up, ea, eb = g.up, g.e_a, g.e_b
     tint = u(0.75, 1.15) * u(0.95, 1.05, 3)
 
@@ -379,15 +387,15 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
         """A ground strip a0..a1 (road coordinates), split by distance into mip-levelled faces
         limited laterally to what the camera can see."""
         o = g.point(np.array(a0), np.array(u(0, 50.0)))
-        if bb0 >= _B_EDGES[-1]:
+        if bb0 - bo >= _B_EDGES[-1]:
             pts = g.point(np.array([a0, a1, a1, a0]), np.array([bb0, bb0, bb1, bb1]))
             bg.add(pts, up, mat, -1, ea, eb, o, zbuf=False)
             return
         for k in range(len(_B_EDGES) - 1):
-            s0, s1 = max(_B_EDGES[k], bb0), min(_B_EDGES[k + 1], bb1)
+            s0, s1 = max(_B_EDGES[k] + bo, bb0), min(_B_EDGES[k + 1] + bo, bb1)
             if s1 <= s0:
                 continue
-            lim = lat_slope * s1 + 6.0
+            lim = lat_slope * (s1 - bo) + 6.0
             lo, hi = max(a0, -lim), min(a1, lim)
             if hi <= lo:
                 continue
@@ -407,7 +415,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
     # A far skyline across the road; side buildings end before it (painter's order stays exact).
     skyline = rng.random() < 0.7
     sky_dist = u(150.0, 260.0)
-    b_build_end = min(200.0, sky_dist - 5.0) if skyline else 200.0
+    b_build_end = (min(200.0, sky_dist - 5.0) if skyline else 200.0) + travel
     for side, sgn in (("left", -1.0), ("right", 1.0)):
         edge = a_left if sgn < 0 else a_right
         info = {"edge": edge}
@@ -472,7 +480,7 @@ def _layout(rng, scene: Scene, bank: TextureBank, templates: TemplateBank, cfg: 
                 _wall(bg, bank, g, a_f, a_f + sgn * depth, b, b, height, -1.0, mat, tex, texel, rng, end=True)
             b += length + (u(0.0, 4.0) if kind == "city" else u(3.0, 25.0))
     if skyline:
-        dist = sky_dist
+        dist = sky_dist + travel
         fam = "facade" if kind == "city" else ("hedge" if rng.random() < 0.6 else "facade")
         wall = _col(_WALLS[int(rng.integers(0, len(_WALLS)))], u(0.6, 0.9))
         if fam == "hedge":
@@ -517,12 +525,13 @@ def _wall(bg: _Background, bank: TextureBank, g: Ground, a0, a1, b0, b1, height,
     along = along / max(np.linalg.norm(along), 1e-9)
     o = p0 + upv + rng.uniform(0, 200) * texel * along
     cuts = [0.0, 1.0]
+    bo = g.b_origin
     if not end:
-        cuts = [0.0] + [(e - b0) / (b1 - b0) for e in _B_EDGES if b0 < e < b1] + [1.0]
+        cuts = [0.0] + [(e + bo - b0) / (b1 - b0) for e in _B_EDGES if b0 < e + bo < b1] + [1.0]
     for c0, c1 in zip(cuts[:-1], cuts[1:]):
         q0, q1 = p0 + c0 * (p1 - p0), p0 + c1 * (p1 - p0)
         pts = np.array([q0, q1, q1 + upv, q0 + upv])
-        dist = max(float(b0 + c0 * (b1 - b0)), 1.0)
+        dist = max(float(b0 + c0 * (b1 - b0)) - bo, 1.0)
         want = 0.04 * max(dist / 14.0, 1.0)
         # Walls are painted (no depth test) far to near: along each side the segments are
         # disjoint in b and objects stand inside the building lines, so a nearer wall can hide

@@ -45,6 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="PNG compression level (default: 1)")
     p.add_argument("--force", action="store_true", help="write into a directory that already holds a dataset")
+    p.add_argument("--sequence", type=int, default=0, metavar="N",
+                   help="write N temporally coherent drives of --frames frames each in the KITTI tracking layout "
+                        "(sc_ros/data/sequence.py) instead of independent frames")
+    p.add_argument("--fps", type=float, default=10.0, help="frame rate of --sequence drives (default: 10)")
 
 
 def _config(args):
@@ -94,6 +98,8 @@ def _validate(args) -> str | None:
         return f"--workers must be >= 1, got {args.workers}"
     if not 0.0 <= args.calib_jitter < 0.2:
         return f"--calib-jitter must be in [0, 0.2), got {args.calib_jitter}"
+    if args.sequence < 0:
+        return f"--sequence must be >= 0, got {args.sequence}"
     if args.preview_frames < 1:
         return f"--preview-frames must be >= 1, got {args.preview_frames}"
     img2 = Path(args.out) / "training" / "image_2"
@@ -113,6 +119,10 @@ def run(args) -> int:
     if err:
         print(f"sc-ros synth: error: {err}", file=sys.stderr)
         return 2
+    if args.sequence:
+        from sc_ros.data.sequence_cli import run_sequences
+
+        return run_sequences(args, _config(args))
     out = Path(args.out)
     (out / "ImageSets").mkdir(parents=True, exist_ok=True)
     cfg = _config(args)
