@@ -19,7 +19,7 @@ SMALL = SynthConfig(width=414, height=125)
 @pytest.fixture(scope="module")
 def drive():
     cfg = Q.SequenceConfig(frames=20, ego_stop_prob=0.0, synth=SMALL)
-    return Q.simulate(11, 2, cfg)
+    return Q.simulate(11, 3, cfg)
 
 
 def _world(drive, f, loc):
@@ -72,7 +72,7 @@ def test_labels_are_coherent_over_time(drive):
 def test_render_is_deterministic(drive):
     a, b = Q.render_frame(drive, 7), Q.render_frame(drive, 7)
     assert np.array_equal(a.sample.left, b.sample.left) and np.array_equal(a.sample.right, b.sample.right)
-    d2 = Q.simulate(11, 2, drive.config)
+    d2 = Q.simulate(11, 3, drive.config)
     assert np.array_equal(d2.poses, drive.poses) and np.array_equal(d2.ego_b, drive.ego_b)
 
 
