@@ -17,6 +17,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("sc_ros.data.synth_cli", "write a synthetic stereo dataset in the KITTI object layout"),
     "eval": ("sc_ros.eval.cli", "KITTI metrics of a result folder against label_2 ground truth"),
+    "eval-tracking": ("sc_ros.eval.tracking_cli", "HOTA / CLEAR MOT (TrackEval) and velocity errors of tracks"),
     "train": ("sc_ros.train.loop", "train Stereo CenterNet from a config file"),
     "train-refiner": ("sc_ros.train.refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),

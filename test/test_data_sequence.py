@@ -11,6 +11,7 @@ import pytest
 from sc_ros.data import scene as S
 from sc_ros.data import sequence as Q
 from sc_ros.data.kitti import read_calib
+from sc_ros.data.kitti_tracking import read_poses
 from sc_ros.data.synth import SynthConfig
 
 SMALL = SynthConfig(width=414, height=125)
@@ -88,7 +89,7 @@ def test_synth_sequence_cli_writes_kitti_tracking_layout(tmp_path):
         assert len(list((tr / "image_03" / seq).iterdir())) == 4
         cal = read_calib(tr / "calib" / f"{seq}.txt")
         assert cal["P2"].shape == (3, 4) and "R0_rect" in cal
-        poses = Q.read_poses(tr / "pose" / f"{seq}.txt")
+        poses = read_poses(tr / "pose" / f"{seq}.txt")
         assert poses.shape == (4, 4, 4) and np.allclose(poses[0], np.eye(4))
         times = np.loadtxt(tr / "times" / f"{seq}.txt")
         np.testing.assert_allclose(times, [0.0, 0.1, 0.2, 0.3])
@@ -112,4 +113,4 @@ def test_read_poses_names_the_bad_line(tmp_path):
     p = tmp_path / "pose.txt"
     p.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0\n")
     with pytest.raises(ValueError, match=r"pose.txt:2: expected 12"):
-        Q.read_poses(p)
+        read_poses(p)

@@ -50,7 +50,7 @@ import numpy as np
 from sc_ros.data import scene as S
 from sc_ros.data import synth as Y
 from sc_ros.data.kitti import calib_dict, write_image
-from sc_ros.data.kitti_label import KittiLabel
+from sc_ros.data.kitti_tracking import format_tracking_line, pose_text
 from sc_ros.data.raster import FaceSet
 from sc_ros.geometry.camera import StereoCamera
 
@@ -399,24 +399,6 @@ def render_frame(drive: Drive, f: int) -> Y.SynthFrame:
 
 
 # ----------------------------------------------------------------------------- KITTI tracking files
-def tracking_truncation(truncated: float) -> int:
-    """KITTI tracking's integer truncation level from the object benchmark's share outside the
-    image: 0 inside the image, 1 truncated (2, "out of image", is never labelled here)."""
-    return 0 if truncated <= 0.0 else 1
-
-
-def format_tracking_line(frame: int, track_id: int, lab: KittiLabel, extra: tuple[float, ...] = ()) -> str:
-    """One KITTI tracking line: frame, track id, then the object label fields (truncation as
-    the tracking benchmark's integer level), the score if set, then ``extra`` columns."""
-    vals = [str(int(frame)), str(int(track_id)), lab.type, str(tracking_truncation(lab.truncated)),
-            str(int(lab.occluded)), f"{lab.alpha:.6f}", *(f"{v:.6f}" for v in lab.bbox),
-            *(f"{v:.6f}" for v in lab.dims), *(f"{v:.6f}" for v in lab.location), f"{lab.rotation_y:.6f}"]
-    if lab.score is not None:
-        vals.append(f"{lab.score:.6f}")
-    vals += [f"{v:.6f}" for v in extra]
-    return " ".join(vals)
-
-
 def _atomic_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -437,30 +419,6 @@ def tracking_calib_text(camera: StereoCamera) -> str:
     names = [("P0", "P0:"), ("P1", "P1:"), ("P2", "P2:"), ("P3", "P3:"), ("R0_rect", "R_rect"),
              ("Tr_velo_to_cam", "Tr_velo_cam"), ("Tr_imu_to_velo", "Tr_imu_velo")]
     return "".join(f"{out} " + " ".join(f"{v:.12e}" for v in np.asarray(c[k]).reshape(-1)) + "\n" for k, out in names)
-
-
-def pose_text(poses: np.ndarray) -> str:
-    """Ego poses (F, 4, 4) as the KITTI odometry poses format: per line the row-major 3x4."""
-    return "".join(" ".join(f"{v:.9e}" for v in T[:3].reshape(-1)) + "\n" for T in poses)
-
-
-def read_poses(path: str | os.PathLike) -> np.ndarray:
-    """Read a poses file (``pose_text``) into (F, 4, 4); errors name ``file:line``."""
-    out = []
-    with open(path, encoding="utf-8") as fh:
-        for i, line in enumerate(fh, start=1):
-            if not line.strip():
-                continue
-            try:
-                v = np.array([float(t) for t in line.split()], np.float64)
-            except ValueError as e:
-                raise ValueError(f"{path}:{i}: non-numeric pose value ({e})") from None
-            if v.size != 12 or not np.isfinite(v).all():
-                raise ValueError(f"{path}:{i}: expected 12 finite numbers (row-major 3x4 [R|t]), got {v.size}")
-            T = np.eye(4)
-            T[:3] = v.reshape(3, 4)
-            out.append(T)
-    return np.array(out).reshape(-1, 4, 4)
 
 
 def write_sequence(root: str | os.PathLike, drive: Drive, png_compression: int = 1, progress=None) -> list[list]:
