@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train-refiner": ("sc_ros.train.refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),
     "detect": ("sc_ros.pipeline.detect_cli", "run the detector over a KITTI-layout folder"),
+    "track": ("sc_ros.track.files", "track stored detection files of `sc-ros detect --track` again"),
     "bag": ("sc_ros.bag.tools", "rosbag2 / MCAP tools: info, process, replay, make-demo"),
 }
 

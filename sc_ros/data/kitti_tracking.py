@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sc_ros.data.kitti import KittiDataError, read_image
+from sc_ros.data.kitti import KittiDataError, _atomic_bytes, read_image
 from sc_ros.data.kitti_label import KittiLabel
 from sc_ros.geometry.camera import StereoCamera
 
@@ -123,6 +123,13 @@ def read_poses(path: str | os.PathLike) -> np.ndarray:
             T[:3] = v.reshape(3, 4)
             out.append(T)
     return np.array(out).reshape(-1, 4, 4)
+
+
+def write_text_file(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` atomically (complete or not at all), creating the folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_bytes(path, text.encode("utf-8"))
 
 
 def rows_by_frame(rows: list[TrackRow]) -> dict[int, list[TrackRow]]:

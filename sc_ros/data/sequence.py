@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,7 +49,7 @@ import numpy as np
 from sc_ros.data import scene as S
 from sc_ros.data import synth as Y
 from sc_ros.data.kitti import calib_dict, write_image
-from sc_ros.data.kitti_tracking import format_tracking_line, pose_text
+from sc_ros.data.kitti_tracking import format_tracking_line, pose_text, write_text_file
 from sc_ros.data.raster import FaceSet
 from sc_ros.geometry.camera import StereoCamera
 
@@ -399,19 +398,6 @@ def render_frame(drive: Drive, f: int) -> Y.SynthFrame:
 
 
 # ----------------------------------------------------------------------------- KITTI tracking files
-def _atomic_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def tracking_calib_text(camera: StereoCamera) -> str:
     """A calib file in the KITTI tracking spelling (``P0:`` .. ``P3:``, ``R_rect``, ``Tr_velo_cam``,
     ``Tr_imu_velo``), values as ``data.kitti.calib_dict``."""
@@ -439,8 +425,8 @@ def write_sequence(root: str | os.PathLike, drive: Drive, png_compression: int =
         labels.append(s.labels)
         if progress is not None:
             progress()
-    _atomic_text(base / "calib" / f"{seq}.txt", tracking_calib_text(drive.camera))
-    _atomic_text(base / "pose" / f"{seq}.txt", pose_text(np.array([drive.pose(f) for f in range(len(drive.ego_b))])))
-    _atomic_text(base / "times" / f"{seq}.txt", "".join(f"{t:.6f}\n" for t in drive.times))
-    _atomic_text(base / "label_02" / f"{seq}.txt", "".join(ln + "\n" for ln in lines))
+    write_text_file(base / "calib" / f"{seq}.txt", tracking_calib_text(drive.camera))
+    write_text_file(base / "pose" / f"{seq}.txt", pose_text(np.array([drive.pose(f) for f in range(len(drive.ego_b))])))
+    write_text_file(base / "times" / f"{seq}.txt", "".join(f"{t:.6f}\n" for t in drive.times))
+    write_text_file(base / "label_02" / f"{seq}.txt", "".join(ln + "\n" for ln in lines))
     return labels

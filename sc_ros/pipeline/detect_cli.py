@@ -30,6 +30,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
+    p.add_argument("--track", action="store_true",
+                   help="--data is a KITTI tracking folder: track each sequence and write OUT/SSSS.txt track results "
+                        "and OUT/detections/SSSS.txt (sc_ros/track/files.py)")
+    p.add_argument("--no-odometry", action="store_true",
+                   help="with --track: ignore the sequences' ego poses (track in the camera frame)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,6 +53,10 @@ def run(args: argparse.Namespace) -> int:
         opts["dims_refiner"] = False
     if args.score_threshold is not None:
         opts["score_threshold"] = args.score_threshold
+    if args.track:
+        from sc_ros.track.files import detect_and_track
+
+        return detect_and_track(args, opts)
     try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)
         ds = KittiObjectDataset(args.data, split=args.split, classes=None)
         ids = ds.ids[: args.limit] if args.limit else ds.ids
