@@ -21,7 +21,7 @@ from sc_ros.geometry import box3d
 from sc_ros.geometry.object3d import Object3D
 
 # Marker type / action constants of visualization_msgs/Marker.
-LINE_LIST, TEXT_VIEW_FACING = 5, 9
+ARROW, LINE_LIST, TEXT_VIEW_FACING = 0, 5, 9
 ADD, DELETEALL = 0, 3
 
 _COLOURS = {"Car": (0.1, 0.9, 0.2), "Pedestrian": (1.0, 0.3, 0.1), "Cyclist": (0.2, 0.5, 1.0)}
@@ -84,17 +84,19 @@ def _hypothesis(f: MessageFactory, obj: Object3D, pose: Any | None) -> Any:
     return f.new("vision_msgs/msg/ObjectHypothesisWithPose", **fields)
 
 
-def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageFactory | None = None) -> Any:
-    """Detection3DArray: one Detection3D per object; hypothesis pose = box centre pose."""
+def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageFactory | None = None,
+                         ids: list[str] | None = None) -> Any:
+    """Detection3DArray: one Detection3D per object; hypothesis pose = box centre pose;
+    ``Detection3D.id`` = ``ids[i]`` (the track id of a confirmed track, else empty)."""
     f = factory or RclpyFactory()
     dets = []
-    for obj in objects:
+    for i, obj in enumerate(objects):
         centre, quat, size = box_pose(obj)
         pose = _pose(f, centre, quat)
         bbox = f.new("vision_msgs/msg/BoundingBox3D", center=pose,
                      size=f.new("geometry_msgs/msg/Vector3", x=float(size[0]), y=float(size[1]),
                                 z=float(size[2])))
-        dets.append(f.new("vision_msgs/msg/Detection3D", header=header,
+        dets.append(f.new("vision_msgs/msg/Detection3D", header=header, id=ids[i] if ids else "",
                           results=[_hypothesis(f, obj, _pose(f, centre, quat))], bbox=bbox))
     return f.new("vision_msgs/msg/Detection3DArray", header=header, detections=dets)
 
@@ -140,10 +142,24 @@ def _duration(f: MessageFactory, seconds: float) -> Any:
     return f.new("builtin_interfaces/msg/Duration", sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
 
 
+def _arrow(f: MessageFactory, header: Any, ns: str, mid: int, start: np.ndarray, velocity: np.ndarray, colour: Any,
+           life: Any, ident: Any) -> Any:
+    """ARROW from ``start`` to ``start + velocity * 1 s`` (shaft 0.1 m, head 0.25 m wide)."""
+    pts = [f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
+           for p in (start, start + np.asarray(velocity, float))]
+    scale = f.new("geometry_msgs/msg/Vector3", x=0.1, y=0.25, z=0.3)
+    return f.new("visualization_msgs/msg/Marker", header=header, ns=ns, id=mid, type=ARROW, action=ADD, pose=ident,
+                 points=pts, color=colour, lifetime=life, scale=scale)
+
+
 def to_marker_array(objects: list[Object3D], header: Any, lifetime_s: float = 0.0,
-                    factory: MessageFactory | None = None, line_width: float = 0.05) -> Any:
+                    factory: MessageFactory | None = None, line_width: float = 0.05,
+                    tracks: list[tuple[str, np.ndarray] | None] | None = None) -> Any:
     """MarkerArray: DELETEALL first, then per object a LINE_LIST box with a heading tick (ns ``boxes``)
-    and a TEXT label ``"<class> <score>"`` (ns ``labels``); marker id = object index."""
+    and a TEXT label ``"<class> <score>"`` (ns ``labels``); marker id = object index. With
+    ``tracks`` (per object ``(track id, velocity (3,) m/s)`` or None) a tracked object's label reads
+    ``"<class> #<id> <score>"`` and an ARROW (ns ``velocity``) runs from its box centre along the
+    distance it covers in 1 s."""
     f = factory or RclpyFactory()
     ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
     life = _duration(f, lifetime_s)
@@ -161,8 +177,34 @@ def to_marker_array(objects: list[Object3D], header: Any, lifetime_s: float = 0.
                              action=ADD, pose=ident, points=points, color=colour, lifetime=life,
                              scale=f.new("geometry_msgs/msg/Vector3", x=line_width, y=0.0, z=0.0)))
         top = corners[4:].mean(axis=0) - np.array([0.0, 0.3, 0.0])
+        tr = tracks[i] if tracks else None
+        text = f"{obj.cls} #{tr[0]} {obj.score:.2f}" if tr else f"{obj.cls} {obj.score:.2f}"
         markers.append(f.new("visualization_msgs/msg/Marker", header=header, ns="labels", id=i,
                              type=TEXT_VIEW_FACING, action=ADD, pose=_pose(f, top, np.array([0, 0, 0, 1.0])),
-                             text=f"{obj.cls} {obj.score:.2f}", color=colour, lifetime=life,
+                             text=text, color=colour, lifetime=life,
                              scale=f.new("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)))
+        if tr:
+            markers.append(_arrow(f, header, "velocity", i, box_pose(obj)[0], tr[1], colour, life, ident))
+    return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+def to_track_markers(tracks: list, header: Any, lifetime_s: float = 0.0, factory: MessageFactory | None = None) -> Any:
+    """``~/tracks``: the tracker's state as a MarkerArray: DELETEALL first, then per confirmed
+    track (``sc_ros.track.Track``, current camera frame) a LINE_LIST box (ns ``tracks``), a TEXT
+    ``"<class> #<id> <speed> m/s"`` (ns ``track_ids``) and an ARROW (ns ``velocity``) whose two
+    points are the box centre and the centre plus the velocity times 1 s (so ``points[1] -
+    points[0]`` is the velocity in m/s); every marker id is the track id."""
+    f = factory or RclpyFactory()
+    ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    life = _duration(f, lifetime_s)
+    boxes = [Object3D(cls=t.cls, score=t.score, dims=t.dims, location=t.location, rotation_y=t.rotation_y)
+             for t in tracks]
+    inner = to_marker_array(boxes, header, lifetime_s, f).markers[1:]
+    markers = [f.new("visualization_msgs/msg/Marker", header=header, action=DELETEALL, pose=ident)]
+    for t, obj, box, label in zip(tracks, boxes, inner[0::2], inner[1::2]):
+        box.ns, box.id = "tracks", int(t.track_id)
+        label.ns, label.id = "track_ids", int(t.track_id)
+        label.text = f"{t.cls} #{t.track_id} {t.speed:.1f} m/s"
+        markers += [box, label, _arrow(f, header, "velocity", int(t.track_id), box_pose(obj)[0], t.velocity,
+                                       label.color, life, ident)]
     return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
