@@ -10,6 +10,12 @@ level and 2D box decide the Easy/Moderate/Hard difficulty), so each GT ``Detecti
 holds the object's full KITTI label line, prefixed ``kitti:``. The box fields of the
 message itself are the same object in the usual conventions. DontCare regions are not
 in the recording (they are no objects), so detections there count as false positives.
+
+With ``sequence`` the frames are one synthetic drive (``data/sequence.py``, sequence 0 of the
+seed) instead of independent frames, and ``/odom`` (nav_msgs/Odometry, ``header.frame_id``
+``odom``, ``child_frame_id`` ``base_link``: a REP 103 body frame at the left camera, see
+``msg_adapters/odometry.py``) carries the rig's pose at every image stamp; GT ids then read
+``kitti:<track id>:<label line>``.
 """
 
 from __future__ import annotations
@@ -24,28 +30,44 @@ from msg_adapters.camera_info import camera_infos_from_stereo
 from msg_adapters.detections import from_detection3d_array, to_detection3d_array
 from msg_adapters.image import array_to_image, rgb_to_compressed
 from sc_ros.bag.io import AtomicBagWriter, BagReader
-from sc_ros.bag.topics import GT_TOPIC, OUT_DET2D, OUT_DET3D, PRESETS
+from sc_ros.bag.topics import GT_TOPIC, ODOM_TOPIC, OUT_DET2D, OUT_DET3D, PRESETS
 from sc_ros.data.kitti_label import format_label_line, label_from_object, object_from_label, parse_label_line
 
 T0_NS = 1_700_000_000_000_000_000
 GT_PREFIX = "kitti:"
 
 
+def _drive_frames(frames: int, seed: int, width: int, height: int, rate_hz: float):
+    """(sample, camera pose, track ids) per frame of drive 0 of ``seed``."""
+    from sc_ros.data.sequence import SequenceConfig, render_frame, simulate
+    from sc_ros.data.synth import SynthConfig
+
+    drive = simulate(seed, 0, SequenceConfig(frames=frames, fps=rate_hz, synth=SynthConfig(width=width, height=height)))
+    for i in range(frames):
+        fr = render_frame(drive, i)
+        yield fr.sample, drive.pose(i), fr.label_obj
+
+
 def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width: int = 1242, height: int = 375,
-              rate_hz: float = 10.0) -> Path:
-    """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2."""
+              rate_hz: float = 10.0, sequence: bool = False) -> Path:
+    """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2;
+    ``sequence``: one drive with ``/odom`` (module docstring)."""
     from tqdm import tqdm
 
+    from msg_adapters.odometry import to_odometry
     from sc_ros.data.synth import SynthStereoSource
 
     store = jazzy_typestore()
     f = RosbagsFactory(store)
-    src = SynthStereoSource(seed=seed, n_frames=frames, width=width, height=height)
+    if sequence:
+        src = _drive_frames(frames, seed, width, height, rate_hz)
+    else:
+        src = ((s, None, None) for s in SynthStereoSource(seed=seed, n_frames=frames, width=width, height=height))
     topics = dict(PRESETS["default"])
     wr = AtomicBagWriter(out, store)
     try:
         for i in tqdm(range(frames), unit="frame", disable=not sys.stderr.isatty()):
-            s = src[i]
+            s, pose, track_ids = next(src)
             t = T0_NS + int(round(i * 1e9 / rate_hz))
             stamp = f.new("builtin_interfaces/msg/Time", sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
             hl = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="stereo_left_optical")
@@ -60,15 +82,32 @@ def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width:
                 else:
                     wr.write(topics[f"{side}_image"], "sensor_msgs/msg/Image", t,
                              array_to_image(np.ascontiguousarray(img[..., ::-1]), "bgr8", h, f))
-            gt = [lab for lab in s.labels if lab.type != "DontCare"]
+            keep = [k for k, lab in enumerate(s.labels) if lab.type != "DontCare"]
+            gt = [s.labels[k] for k in keep]
             msg = to_detection3d_array([object_from_label(lab) for lab in gt], hl, f)
-            for det, lab in zip(msg.detections, gt):
-                det.id = GT_PREFIX + format_label_line(lab)
+            for det, lab, k in zip(msg.detections, gt, keep):
+                det.id = GT_PREFIX + (f"{track_ids[k]}:" if track_ids else "") + format_label_line(lab)
             wr.write(GT_TOPIC, "vision_msgs/msg/Detection3DArray", t, msg)
+            if pose is not None:
+                ho = f.new("std_msgs/msg/Header", stamp=stamp, frame_id="odom")
+                wr.write(ODOM_TOPIC, "nav_msgs/msg/Odometry", t, to_odometry(pose, ho, "base_link", "body", factory=f))
     except BaseException:
         wr.abort()
         raise
     return wr.close()
+
+
+def gt_label_text(det_id: str) -> str:
+    """The KITTI label line of a GT ``Detection3D.id`` (``kitti:[<track id>:]<line>``)."""
+    body = det_id[len(GT_PREFIX):]
+    head, sep, rest = body.partition(":")
+    return rest if sep and head.lstrip("-").isdigit() else body
+
+
+def gt_track_id(det_id: str) -> int | None:
+    """The track id of a GT ``Detection3D.id`` of a drive recording (None for single frames)."""
+    head, sep, _ = det_id[len(GT_PREFIX):].partition(":")
+    return int(head) if sep and head.lstrip("-").isdigit() else None
 
 
 def _by_stamp(path: str, topic: str, store) -> dict[int, object]:
@@ -95,7 +134,7 @@ def score_against_ground_truth(gt_bag: str, det_bag: str, classes=("Car",)) -> d
     stamps = sorted(gts)
     gt_labels, dt_labels, dz = [], [], []
     for st in stamps:
-        g = [parse_label_line(d.id[len(GT_PREFIX):], f"{gt_bag}:{st}") for d in gts[st].detections
+        g = [parse_label_line(gt_label_text(d.id), f"{gt_bag}:{st}") for d in gts[st].detections
              if d.id.startswith(GT_PREFIX)]
         objs = from_detection3d_array(dets[st]) if st in dets else []
         for o, d2 in zip(objs, boxes[st].detections if st in boxes else []):

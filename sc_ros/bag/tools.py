@@ -32,10 +32,20 @@ import yaml
 
 from msg_adapters import AdapterError, RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import StereoCameraCache
-from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array
+from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array, to_track_markers
 from msg_adapters.image import compressed_to_rgb, image_to_rgb
 from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
-from sc_ros.bag.topics import COMPRESSED, IMAGE, INFO, OUT_DET2D, OUT_DET3D, OUT_MARKERS, PRESETS
+from sc_ros.bag.topics import (
+    COMPRESSED,
+    IMAGE,
+    INFO,
+    ODOM_TOPIC,
+    OUT_DET2D,
+    OUT_DET3D,
+    OUT_MARKERS,
+    OUT_TRACKS,
+    PRESETS,
+)
 from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
 
@@ -52,6 +62,7 @@ class BagSettings:
     approximate_sync: bool = False
     approximate_sync_tolerance_seconds: float = 0.0
     detector_options: dict | None = None
+    tracker_config: object | None = None     # sc_ros.track.TrackerConfig (None: the defaults)
 
     def synchronizer(self) -> StereoSynchronizer:
         return StereoSynchronizer(self.queue_size, self.approximate_sync, self.approximate_sync_tolerance_seconds)
@@ -232,16 +243,50 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
     put(("end",))
 
 
+def odometry_poses(reader: BagReader, topic: str, store) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(header stamps ns, camera-to-world poses) of the nav_msgs/Odometry messages on ``topic``
+    (child frame = a body frame at the left camera, ``msg_adapters/odometry.py``)."""
+    from msg_adapters.odometry import camera_pose_from_odometry
+
+    stamps, poses = [], []
+    for raw in reader.messages(topics=[topic]):
+        msg = store.deserialize_cdr(raw.data, raw.msgtype)
+        try:
+            poses.append(camera_pose_from_odometry(msg, "body"))
+        except AdapterError as exc:
+            reader.report.skipped.append(f"{topic} @ {raw.log_time}: {exc}")
+            continue
+        stamps.append(_stamp(msg))
+    order = np.argsort(stamps, kind="stable")
+    return np.asarray(stamps, np.int64)[order], [poses[k] for k in order]
+
+
+def _pose_at(odom, stamp: int, max_age_ns: int = 200_000_000) -> np.ndarray | None:
+    """The latest odometry pose at or before ``stamp`` (no older than ``max_age_ns``), else None."""
+    stamps, poses = odom
+    k = int(np.searchsorted(stamps, stamp, side="right")) - 1
+    return poses[k] if k >= 0 and stamp - stamps[k] <= max_age_ns else None
+
+
 def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_inputs: bool = True,
-            progress: bool | None = None) -> dict:
+            progress: bool | None = None, tracker=None, odom_topic: str | None = ODOM_TOPIC) -> dict:
     """Run ``detector`` on every stereo set of ``in_path`` and write ``out_path`` (MCAP rosbag2).
 
+    With ``tracker`` (``sc_ros.track.Tracker``) the detections are tracked: ``Detection3D.id``
+    holds the track id of confirmed tracks, markers show it with a velocity arrow, and
+    ``/stereo_centernet/tracks`` carries every confirmed track; poses come from ``odom_topic``
+    (nav_msgs/Odometry) when the bag has it (the latest at or before each image, at most 0.2 s
+    old; without one the tracker works in the camera frame).
+
     Returns a summary dict: frames, seconds, frames_per_s, pipeline_s, detections, bad_frames,
-    skipped (damage report), recovered, interrupted, out.
+    skipped (damage report), recovered, interrupted, out (and tracks, odometry with a tracker).
     """
     from tqdm import tqdm
 
     reader = BagReader(in_path)  # fails before anything is written
+    odom = (np.zeros(0, np.int64), [])
+    if tracker is not None and odom_topic and odom_topic in reader.topics:
+        odom = odometry_poses(reader, odom_topic, jazzy_typestore())
     slots = resolve_topics(reader, settings.topics)
     store = jazzy_typestore()
     f = RosbagsFactory(store)
@@ -286,10 +331,21 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                 objects = detector.detect(left, right, camera)
                 summary["pipeline_s"] += time.perf_counter() - tp
                 header = li.header
+                ids = tracks = None
+                if tracker is not None:
+                    pose = _pose_at(odom, st.stamp)
+                    by_obj = {id(t.detection): t for t in tracker.update(objects, st.stamp * 1e-9, pose)}
+                    tracks = [(str(by_obj[id(o)].track_id), by_obj[id(o)].velocity) if id(o) in by_obj else None
+                              for o in objects]
+                    ids = [tr[0] if tr else "" for tr in tracks]
+                    summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
+                    summary["odometry"] = summary.get("odometry", 0) + (pose is not None)
+                    writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
+                                 to_track_markers(tracker.tracks(pose), header, 0.0, f))
                 writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
-                             to_detection3d_array(objects, header, f))
+                             to_detection3d_array(objects, header, f, ids))
                 writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
-                             to_marker_array(objects, header, 0.0, f))
+                             to_marker_array(objects, header, 0.0, f, tracks=tracks))
                 writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
                              to_detection2d_array(objects, header, f))
                 summary["frames"] += 1
@@ -309,6 +365,8 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     out = writer.close()
     reader.close()
     el = time.perf_counter() - t0
+    if "tracks" in summary:
+        summary["tracks"] = len(summary["tracks"])
     summary.update(seconds=el, frames_per_s=summary["frames"] / el if el > 0 else 0.0, out=str(out),
                    skipped=list(reader.report.skipped), recovered=reader.report.recovered)
     return summary
@@ -409,6 +467,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--no-copy-inputs", action="store_true", help="do not copy the input topics")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument("--no-tracking", action="store_true", help="detect only (no track ids, no /stereo_centernet/tracks)")
+    p.add_argument("--odom-topic", default=ODOM_TOPIC,
+                   help="nav_msgs/Odometry topic of the rig's poses for tracking (default %(default)s, if present)")
     _topic_args(p)
     p = sub.add_parser("replay", help="publish a recording onto ROS topics with its timing")
     p.add_argument("bag")
@@ -427,6 +488,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, default=1242)
     p.add_argument("--height", type=int, default=375)
     p.add_argument("--rate", type=float, default=10.0, help="frames per second of the recording")
+    p.add_argument("--sequence", action="store_true",
+                   help="one temporally coherent drive (sc_ros/data/sequence.py) with /odom (nav_msgs/Odometry)")
 
 
 def _detector(args, settings: BagSettings):
@@ -458,7 +521,13 @@ def run(args: argparse.Namespace) -> int:
                 detector = _detector(args, settings)
             except (OSError, ValueError, RuntimeError) as exc:
                 raise BagError(f"cannot load the model: {exc}") from None
-            s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs)
+            tracker = None
+            if not args.no_tracking:
+                from sc_ros.track import Tracker
+
+                tracker = Tracker(settings.tracker_config)
+            s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs,
+                        tracker=tracker, odom_topic=args.odom_topic)
             print(f"processed {s['frames']} frames in {s['seconds']:.1f} s ({s['frames_per_s']:.2f} frames/s), "
                   f"{s['detections'] / max(1, s['frames']):.2f} detections per frame -> {s['out']}")
             if s["skipped"]:
@@ -484,7 +553,7 @@ def run(args: argparse.Namespace) -> int:
             from sc_ros.bag.demo_recording import make_demo
 
             out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
-                            width=args.width, height=args.height, rate_hz=args.rate)
+                            width=args.width, height=args.height, rate_hz=args.rate, sequence=args.sequence)
             print(f"wrote {args.frames} stereo frames to {out}")
             return 0
     except BagError as exc:

@@ -10,6 +10,8 @@ PRESETS = {
 }
 OUT_DET3D, OUT_MARKERS, OUT_DET2D = "/detections_3d", "/stereo_centernet/markers", "/stereo_centernet/detections_2d"
 GT_TOPIC = "/ground_truth/detections_3d"
+OUT_TRACKS = "/stereo_centernet/tracks"
+ODOM_TOPIC = "/odom"   # nav_msgs/Odometry of the demo drives (make-demo --sequence); bag process reads it
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 INFO = "sensor_msgs/msg/CameraInfo"
