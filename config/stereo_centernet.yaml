@@ -51,3 +51,45 @@ stereo_centernet:
     diag_warn_processing_ms: 500.0
     # ERROR when p95 processing time exceeds this (ms).
     diag_error_processing_ms: 5000.0
+    # Track detections: Detection3D.id = id of confirmed tracks, ~/tracks state.
+    tracking: true
+    # nav_msgs/Odometry of the rig (child frame: a body frame at the left camera); empty: track in the camera frame. (read-only)
+    odom_topic: ''
+    # Axes of the odometry child frame: body (x fwd, z up) or optical. (read-only)
+    odom_child_axes: body
+    # Matched frames before a Car track is confirmed and published (birth).
+    track_car_min_hits: 2
+    # Missed frames a confirmed Car track survives (death at the next).
+    track_car_max_misses: 4
+    # Car association gate at depth 0 (m, ground-plane centre distance).
+    track_car_gate_m: 2.5
+    # Growth of the Car gate per metre of depth (m/m).
+    track_car_gate_per_m: 0.04
+    # Car white-acceleration noise density of x and z (m^2/s^3).
+    track_car_q_pos: 0.5
+    # Car white-acceleration noise density of yaw (rad^2/s^3).
+    track_car_q_yaw: 1.0
+    # Matched frames before a Pedestrian track is confirmed and published (birth).
+    track_pedestrian_min_hits: 2
+    # Missed frames a confirmed Pedestrian track survives (death at the next).
+    track_pedestrian_max_misses: 4
+    # Pedestrian association gate at depth 0 (m, ground-plane centre distance).
+    track_pedestrian_gate_m: 1.2
+    # Growth of the Pedestrian gate per metre of depth (m/m).
+    track_pedestrian_gate_per_m: 0.03
+    # Pedestrian white-acceleration noise density of x and z (m^2/s^3).
+    track_pedestrian_q_pos: 0.5
+    # Pedestrian white-acceleration noise density of yaw (rad^2/s^3).
+    track_pedestrian_q_yaw: 4.0
+    # Matched frames before a Cyclist track is confirmed and published (birth).
+    track_cyclist_min_hits: 2
+    # Missed frames a confirmed Cyclist track survives (death at the next).
+    track_cyclist_max_misses: 4
+    # Cyclist association gate at depth 0 (m, ground-plane centre distance).
+    track_cyclist_gate_m: 1.8
+    # Growth of the Cyclist gate per metre of depth (m/m).
+    track_cyclist_gate_per_m: 0.035
+    # Cyclist white-acceleration noise density of x and z (m^2/s^3).
+    track_cyclist_q_pos: 0.8
+    # Cyclist white-acceleration noise density of yaw (rad^2/s^3).
+    track_cyclist_q_yaw: 2.0

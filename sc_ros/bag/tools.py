@@ -63,6 +63,7 @@ class BagSettings:
     approximate_sync_tolerance_seconds: float = 0.0
     detector_options: dict | None = None
     tracker_config: object | None = None     # sc_ros.track.TrackerConfig (None: the defaults)
+    tracking: bool = True                     # the node's `tracking` parameter
 
     def synchronizer(self) -> StereoSynchronizer:
         return StereoSynchronizer(self.queue_size, self.approximate_sync, self.approximate_sync_tolerance_seconds)
@@ -83,6 +84,7 @@ def settings_from_args(args: argparse.Namespace) -> BagSettings:
 def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     """Take sync and detector parameters from a node params file (``<node>: ros__parameters:``)."""
     from sc_ros.pipeline.params import DETECTOR_OPTIONS, validate
+    from sc_ros.pipeline.tracking import tracker_config_from_params
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
@@ -101,6 +103,8 @@ def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     s.approximate_sync_tolerance_seconds = float(params.get("approximate_sync_tolerance_seconds",
                                                             s.approximate_sync_tolerance_seconds))
     s.detector_options = {k: params[k] for k in DETECTOR_OPTIONS if k in params}
+    s.tracking = bool(params.get("tracking", True))
+    s.tracker_config = tracker_config_from_params(params)
     for extra in ("model_path", "device", "class_names"):
         if extra in params:
             s.detector_options[extra] = params[extra]
@@ -243,36 +247,30 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy_inputs
     put(("end",))
 
 
-def odometry_poses(reader: BagReader, topic: str, store) -> tuple[np.ndarray, list[np.ndarray]]:
-    """(header stamps ns, camera-to-world poses) of the nav_msgs/Odometry messages on ``topic``
-    (child frame = a body frame at the left camera, ``msg_adapters/odometry.py``)."""
+def odometry_poses(reader: BagReader, topic: str, store, stage) -> int:
+    """Feed the nav_msgs/Odometry messages on ``topic`` to ``stage`` (``TrackingStage.add_pose``;
+    child frame = a body frame at the left camera, ``msg_adapters/odometry.py``), in stamp order;
+    returns how many."""
     from msg_adapters.odometry import camera_pose_from_odometry
 
-    stamps, poses = [], []
+    got = []
     for raw in reader.messages(topics=[topic]):
         msg = store.deserialize_cdr(raw.data, raw.msgtype)
         try:
-            poses.append(camera_pose_from_odometry(msg, "body"))
+            got.append((_stamp(msg), camera_pose_from_odometry(msg, "body")))
         except AdapterError as exc:
             reader.report.skipped.append(f"{topic} @ {raw.log_time}: {exc}")
-            continue
-        stamps.append(_stamp(msg))
-    order = np.argsort(stamps, kind="stable")
-    return np.asarray(stamps, np.int64)[order], [poses[k] for k in order]
-
-
-def _pose_at(odom, stamp: int, max_age_ns: int = 200_000_000) -> np.ndarray | None:
-    """The latest odometry pose at or before ``stamp`` (no older than ``max_age_ns``), else None."""
-    stamps, poses = odom
-    k = int(np.searchsorted(stamps, stamp, side="right")) - 1
-    return poses[k] if k >= 0 and stamp - stamps[k] <= max_age_ns else None
+    stage.history = max(stage.history, len(got))
+    for stamp, pose in sorted(got, key=lambda x: x[0]):
+        stage.add_pose(stamp, pose)
+    return len(got)
 
 
 def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_inputs: bool = True,
             progress: bool | None = None, tracker=None, odom_topic: str | None = ODOM_TOPIC) -> dict:
     """Run ``detector`` on every stereo set of ``in_path`` and write ``out_path`` (MCAP rosbag2).
 
-    With ``tracker`` (``sc_ros.track.Tracker``) the detections are tracked: ``Detection3D.id``
+    With ``tracker`` (``pipeline.tracking.TrackingStage``) the detections are tracked: ``Detection3D.id``
     holds the track id of confirmed tracks, markers show it with a velocity arrow, and
     ``/stereo_centernet/tracks`` carries every confirmed track; poses come from ``odom_topic``
     (nav_msgs/Odometry) when the bag has it (the latest at or before each image, at most 0.2 s
@@ -284,9 +282,8 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     from tqdm import tqdm
 
     reader = BagReader(in_path)  # fails before anything is written
-    odom = (np.zeros(0, np.int64), [])
     if tracker is not None and odom_topic and odom_topic in reader.topics:
-        odom = odometry_poses(reader, odom_topic, jazzy_typestore())
+        odometry_poses(reader, odom_topic, jazzy_typestore(), tracker)
     slots = resolve_topics(reader, settings.topics)
     store = jazzy_typestore()
     f = RosbagsFactory(store)
@@ -333,15 +330,11 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                 header = li.header
                 ids = tracks = None
                 if tracker is not None:
-                    pose = _pose_at(odom, st.stamp)
-                    by_obj = {id(t.detection): t for t in tracker.update(objects, st.stamp * 1e-9, pose)}
-                    tracks = [(str(by_obj[id(o)].track_id), by_obj[id(o)].velocity) if id(o) in by_obj else None
-                              for o in objects]
-                    ids = [tr[0] if tr else "" for tr in tracks]
+                    summary["odometry"] = summary.get("odometry", 0) + (tracker.pose_at(st.stamp) is not None)
+                    ids, tracks, state = tracker.step(objects, st.stamp)
                     summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
-                    summary["odometry"] = summary.get("odometry", 0) + (pose is not None)
                     writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
-                                 to_track_markers(tracker.tracks(pose), header, 0.0, f))
+                                 to_track_markers(state, header, 0.0, f))
                 writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
                              to_detection3d_array(objects, header, f, ids))
                 writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
@@ -522,10 +515,10 @@ def run(args: argparse.Namespace) -> int:
             except (OSError, ValueError, RuntimeError) as exc:
                 raise BagError(f"cannot load the model: {exc}") from None
             tracker = None
-            if not args.no_tracking:
-                from sc_ros.track import Tracker
+            if not args.no_tracking and settings.tracking:
+                from sc_ros.pipeline.tracking import TrackingStage
 
-                tracker = Tracker(settings.tracker_config)
+                tracker = TrackingStage(settings.tracker_config)
             s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs,
                         tracker=tracker, odom_topic=args.odom_topic)
             print(f"processed {s['frames']} frames in {s['seconds']:.1f} s ({s['frames_per_s']:.2f} frames/s), "

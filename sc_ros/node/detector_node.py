@@ -36,10 +36,18 @@ from visualization_msgs.msg import MarkerArray
 
 from msg_adapters import AdapterError
 from msg_adapters.camera_info import StereoCameraCache
-from msg_adapters.detections import label_info, to_detection2d_array, to_detection3d_array, to_marker_array
+from msg_adapters.detections import (
+    label_info,
+    to_detection2d_array,
+    to_detection3d_array,
+    to_marker_array,
+    to_track_markers,
+)
 from msg_adapters.image import array_to_image, image_to_rgb
+from msg_adapters.odometry import camera_pose_from_odometry
 from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
 from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
+from sc_ros.pipeline.tracking import TrackingStage, tracker_config_from_params
 
 
 def _stamp_ns(header: Any) -> int:
@@ -99,6 +107,7 @@ class StereoCenterNetCore:
         self._diag_timer = None
         self._started = time.monotonic()
         self._reset_stats()
+        self.tracking = TrackingStage(tracker_config_from_params(self.p))
 
     # ---- statistics -------------------------------------------------------------------
     def _reset_stats(self) -> None:
@@ -128,6 +137,7 @@ class StereoCenterNetCore:
             if prm.name in BY_NAME:
                 self.p[prm.name] = prm.value
         opts = {k: self.p[k] for k in DETECTOR_OPTIONS}
+        self.tracking.set_config(tracker_config_from_params(self.p))
         det = self.detector
         if det is not None:
             det.set_options(**opts)  # takes effect on the next frame
@@ -167,12 +177,17 @@ class StereoCenterNetCore:
             n.create_subscription(CameraInfo, "left/camera_info", lambda m: self._on_info("left", m), qos),
             n.create_subscription(CameraInfo, "right/camera_info", lambda m: self._on_info("right", m), qos),
         ]
+        if self.p["odom_topic"]:
+            from nav_msgs.msg import Odometry
+
+            self.subs.append(n.create_subscription(Odometry, self.p["odom_topic"], self._on_odometry, 50))
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {
             "det3d": n.create_publisher(Detection3DArray, "detections_3d", 10),
             "det2d": n.create_publisher(Detection2DArray, "~/detections_2d", 10),
             "markers": n.create_publisher(MarkerArray, "~/markers", 10),
+            "tracks": n.create_publisher(MarkerArray, "~/tracks", 10),
             "debug": n.create_publisher(Image, "~/debug_image", 2),
             "label_info": n.create_publisher(LabelInfo, "label_info", latched),
             "diag": n.create_publisher(DiagnosticArray, "/diagnostics", 10),
@@ -203,6 +218,7 @@ class StereoCenterNetCore:
         for p in self.pubs.values():
             n.destroy_publisher(p)
         self.pubs = {}
+        self.tracking.reset()  # deactivation forgets every track
 
     # ---- input ------------------------------------------------------------------------
     def _on_image(self, side: str, msg: Image) -> None:
@@ -215,6 +231,12 @@ class StereoCenterNetCore:
     def _on_info(self, side: str, msg: CameraInfo) -> None:
         self.last_info_time[side] = time.monotonic()
         self._offer(f"{side}_info", msg)
+
+    def _on_odometry(self, msg: Any) -> None:
+        try:
+            self.tracking.add_pose(_stamp_ns(msg.header), camera_pose_from_odometry(msg, self.p["odom_child_axes"]))
+        except AdapterError as exc:
+            self._bad_input("odometry", str(exc))
 
     def _offer(self, slot: str, msg: Any) -> None:
         for s in self.sync.add(slot, _stamp_ns(msg.header), msg):
@@ -275,9 +297,13 @@ class StereoCenterNetCore:
         wanted = set(self.p["class_names"])
         objects = [o for o in objects if o.cls in wanted]
         header = li_img.header
-        self.pubs["det3d"].publish(to_detection3d_array(objects, header))
+        ids = marks = None
+        if self.p["tracking"]:
+            ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]))
+            self.pubs["tracks"].publish(to_track_markers(tracks, header, self.p["marker_lifetime"]))
+        self.pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
         self.pubs["det2d"].publish(to_detection2d_array(objects, header))
-        self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"]))
+        self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"], tracks=marks))
         if self.p["publish_debug_image"] and self.pubs["debug"].get_subscription_count() > 0:
             from sc_ros.node.debug_view import render_debug_image
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
+from sc_ros.pipeline.tracking import tracking_params
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ PARAMS: tuple[Param, ...] = (
     Param("diag_error_processing_ms", 5000.0, "ERROR when p95 processing time exceeds this (ms).",
           range=(1.0, 1e6)),
 )
+PARAMS += tracking_params(Param)
 
 BY_NAME = {p.name: p for p in PARAMS}
 
