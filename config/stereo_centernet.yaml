@@ -60,11 +60,11 @@ stereo_centernet:
     # Matched frames before a Car track is confirmed and published (birth).
     track_car_min_hits: 2
     # Missed frames a confirmed Car track survives (death at the next).
-    track_car_max_misses: 4
+    track_car_max_misses: 10
     # Car association gate at depth 0 (m, ground-plane centre distance).
-    track_car_gate_m: 2.5
+    track_car_gate_m: 4.0
     # Growth of the Car gate per metre of depth (m/m).
-    track_car_gate_per_m: 0.04
+    track_car_gate_per_m: 0.1
     # Car white-acceleration noise density of x and z (m^2/s^3).
     track_car_q_pos: 0.5
     # Car white-acceleration noise density of yaw (rad^2/s^3).
@@ -72,11 +72,11 @@ stereo_centernet:
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
-    track_pedestrian_max_misses: 4
+    track_pedestrian_max_misses: 10
     # Pedestrian association gate at depth 0 (m, ground-plane centre distance).
-    track_pedestrian_gate_m: 1.2
+    track_pedestrian_gate_m: 1.5
     # Growth of the Pedestrian gate per metre of depth (m/m).
-    track_pedestrian_gate_per_m: 0.03
+    track_pedestrian_gate_per_m: 0.05
     # Pedestrian white-acceleration noise density of x and z (m^2/s^3).
     track_pedestrian_q_pos: 0.5
     # Pedestrian white-acceleration noise density of yaw (rad^2/s^3).
@@ -84,11 +84,11 @@ stereo_centernet:
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
-    track_cyclist_max_misses: 4
+    track_cyclist_max_misses: 10
     # Cyclist association gate at depth 0 (m, ground-plane centre distance).
-    track_cyclist_gate_m: 1.8
+    track_cyclist_gate_m: 2.5
     # Growth of the Cyclist gate per metre of depth (m/m).
-    track_cyclist_gate_per_m: 0.035
+    track_cyclist_gate_per_m: 0.08
     # Cyclist white-acceleration noise density of x and z (m^2/s^3).
     track_cyclist_q_pos: 0.8
     # Cyclist white-acceleration noise density of yaw (rad^2/s^3).

@@ -20,11 +20,13 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
   consecutive frames without a match and deleted at the next miss.
 - ids are positive integers, unique over the tracker's life (a reset does not reuse them).
 
-Association, per class: cost = ground-plane distance (metres) between each track's predicted
-centre and each detection's centre, gated at ``gate_m + gate_per_m * depth`` (depth = the
-detection's camera z, because stereo depth error grows with it); the Hungarian method
-(``scipy.optimize.linear_sum_assignment``) picks the assignment of least total cost among
-gated pairs.
+Association, per class: pairs are gated on the ground-plane distance (metres) between a track's
+predicted centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the
+detection's camera z, because stereo depth error grows with it); the cost of a gated pair is
+that distance over the gate plus ``iou_weight * (1 - IoU)`` of the detection's left-image box
+with the track's last matched box (the image plane separates neighbours that stereo depth
+noise, mostly along the viewing ray, does not: parked rows); the Hungarian method
+(``scipy.optimize.linear_sum_assignment``) picks the assignment of least total cost.
 
 Yaw: a flip of the measured yaw by pi (front/back confusion) is not motion: each measured yaw
 is unwrapped to the nearest of ``theta + k pi`` around the predicted yaw before the update, so
@@ -43,6 +45,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from sc_ros.geometry.iou import iou_2d
 from sc_ros.track import kalman as kf
 
 TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
@@ -60,10 +63,11 @@ class ClassParams:
     sigma_yaw_rad: float = 0.2           # measurement std of yaw, rad
     init_vel_sigma_mps: float = 8.0      # prior std of a new track's speed, m/s
     init_yaw_rate_sigma: float = 0.5     # prior std of a new track's yaw rate, rad/s
-    gate_m: float = 2.5                  # association gate at depth 0, m ...
-    gate_per_m: float = 0.04             # ... growing by this many metres per metre of depth
+    gate_m: float = 4.0                  # association gate at depth 0, m ...
+    gate_per_m: float = 0.1              # ... growing by this many metres per metre of depth
     min_hits: int = 2                    # matched frames before a track is confirmed (birth)
-    max_misses: int = 4                  # consecutive missed frames a confirmed track survives (death)
+    max_misses: int = 10                 # consecutive missed frames a confirmed track survives (death)
+    iou_weight: float = 1.0              # weight of (1 - 2D IoU with the track's last left box) in the cost
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
 
@@ -71,9 +75,9 @@ class ClassParams:
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
     "Pedestrian": ClassParams(q_pos=0.5, q_yaw=4.0, sigma_lateral_m=0.15, sigma_yaw_rad=0.5, init_vel_sigma_mps=2.0,
-                              init_yaw_rate_sigma=1.0, gate_m=1.2, gate_per_m=0.03),
+                              init_yaw_rate_sigma=1.0, gate_m=1.5, gate_per_m=0.05),
     "Cyclist": ClassParams(q_pos=0.8, q_yaw=2.0, sigma_lateral_m=0.2, sigma_yaw_rad=0.3, init_vel_sigma_mps=5.0,
-                           init_yaw_rate_sigma=0.8, gate_m=1.8, gate_per_m=0.035),
+                           init_yaw_rate_sigma=0.8, gate_m=2.5, gate_per_m=0.08),
 }
 
 
@@ -164,6 +168,7 @@ class Tracker:
         self.y = np.zeros(0)             # vertical coordinate of the bottom centre (tracking frame), m
         self.dims = np.zeros((0, 3))
         self.score = np.zeros(0)
+        self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
         self.last_stamp: float | None = None
         self._T0_inv: np.ndarray | None = None
@@ -176,14 +181,16 @@ class Tracker:
     def n_confirmed(self) -> int:
         return int(np.count_nonzero(self._confirmed_mask()))
 
-    def _confirmed_mask(self) -> np.ndarray:
-        mh = np.array([self.config.params(c).min_hits for c in self.cls], np.int64)
+    def _confirmed_mask(self, pm: dict | None = None) -> np.ndarray:
+        pm = pm if pm is not None else {c: self.config.params(c) for c in set(self.cls)}
+        mh = np.array([pm[c].min_hits for c in self.cls], np.int64)
         return self.hits >= mh
 
     def _keep(self, m: np.ndarray) -> None:
         self.x, self.P, self.ids, self.hits = self.x[m], self.P[m], self.ids[m], self.hits[m]
         self.misses, self.y, self.dims, self.score, self.vote = (self.misses[m], self.y[m], self.dims[m],
                                                                  self.score[m], self.vote[m])
+        self.box = self.box[m]
         self.cls = [c for c, k in zip(self.cls, m) if k]
 
     # ----------------------------------------------------------------- frames
@@ -226,10 +233,11 @@ class Tracker:
         R2 = Rc[np.ix_([0, 2], [0, 2])]
         cfg = self.config
         objs = [o for o in objects if float(o.score) >= cfg.min_score]
+        pm = {c: cfg.params(c) for c in set(self.cls) | {o.cls for o in objs}}   # class -> params, this frame
 
         # Predict every track to this stamp.
         if len(self) and dt > 0:
-            par = [cfg.params(c) for c in self.cls]
+            par = [pm[c] for c in self.cls]
             self.x, self.P = kf.predict(self.x, self.P, dt, np.array([p.q_pos for p in par]),
                                         np.array([p.q_yaw for p in par]))
 
@@ -239,7 +247,8 @@ class Tracker:
         loc = loc_cam @ Rc.T + tc
         yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
         z = np.stack([loc[:, 0], loc[:, 2], yaw], axis=1) if n else np.zeros((0, 3))
-        dpar = [cfg.params(o.cls) for o in objs]
+        dpar = [pm[o.cls] for o in objs]
+        box = np.array([getattr(o, "box_left", np.zeros(4)) for o in objs], np.float64).reshape(n, 4)
         Rm = self._meas_noise(dpar, loc_cam[:, 2], R2) if n else np.zeros((0, 3, 3))
 
         # Associate per class.
@@ -249,10 +258,13 @@ class Tracker:
             ti = np.array([k for k, tc_ in enumerate(self.cls) if tc_ == c], np.int64)
             if len(ti) == 0:
                 continue
-            p = cfg.params(c)
+            p = pm[c]
             d = np.hypot(z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None])
             gate = (p.gate_m + p.gate_per_m * np.maximum(loc_cam[di, 2], 0.0))[:, None]
-            cost = np.where(d <= gate, d, 1e9)
+            cost = d / gate
+            if p.iou_weight > 0:                        # image-plane overlap with the track's last box
+                cost = cost + p.iou_weight * (1.0 - iou_2d(box[di], self.box[ti]))
+            cost = np.where(d <= gate, cost, 1e9)
             r, k = linear_sum_assignment(cost)
             ok = cost[r, k] < 1e9
             det_track[di[r[ok]]] = ti[k[ok]]
@@ -271,16 +283,17 @@ class Tracker:
             agrees = np.abs(_wrap(diff)) <= np.pi / 2
             zm[:, 2] = pred_yaw + half
             self.x[ti], self.P[ti] = kf.update(self.x[ti], self.P[ti], zm, Rm[di])
-            for j, (t, d_) in enumerate(zip(ti, di)):
-                p = dpar[d_]
-                self.vote[t] = p.flip_vote_decay * self.vote[t] + (1.0 if agrees[j] else -1.0)
-                if self.vote[t] < 0:                    # the measurements point the other way
-                    self.x[t, 2] += np.pi
-                    self.vote[t] = -self.vote[t]
-                a = p.dims_alpha
-                self.dims[t] = (1 - a) * self.dims[t] + a * np.asarray(objs[d_].dims, np.float64)
-                self.y[t] = (1 - a) * self.y[t] + a * loc[d_, 1]
-                self.score[t] = float(objs[d_].score)
+            decay = np.array([dpar[d].flip_vote_decay for d in di])
+            a = np.array([dpar[d].dims_alpha for d in di])
+            vote = decay * self.vote[ti] + np.where(agrees, 1.0, -1.0)
+            flip = vote < 0                             # the measurements point the other way
+            self.x[ti[flip], 2] += np.pi
+            self.vote[ti] = np.abs(vote)
+            dims = np.array([objs[d].dims for d in di], np.float64).reshape(-1, 3)
+            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims
+            self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
+            self.score[ti] = [float(objs[d].score) for d in di]
+            self.box[ti] = box[di]
             self.hits[ti] += 1
             self.misses[ti] = 0
 
@@ -288,8 +301,8 @@ class Tracker:
         if len(self):
             unmatched = track_det < 0
             self.misses[unmatched] += 1
-            maxm = np.array([cfg.params(c).max_misses for c in self.cls], np.int64)
-            conf = self._confirmed_mask()
+            maxm = np.array([pm[c].max_misses for c in self.cls], np.int64)
+            conf = self._confirmed_mask(pm)
             dead = unmatched & ((~conf) | (self.misses > maxm))
             if dead.any():
                 keep = ~dead
@@ -312,20 +325,25 @@ class Tracker:
             self.dims = np.concatenate([self.dims, np.array([objs[k].dims for k in new], np.float64).reshape(-1, 3)])
             self.score = np.concatenate([self.score, [float(objs[k].score) for k in new]])
             self.vote = np.concatenate([self.vote, np.ones(len(new))])
+            self.box = np.concatenate([self.box, box[new]])
             track_det = np.concatenate([track_det, new])
 
-        conf = self._confirmed_mask()
-        return [self._track(i, Rc, tc, True, objs[track_det[i]]) for i in np.nonzero(conf & (track_det >= 0))[0]]
+        conf = self._confirmed_mask(pm)
+        idx = np.nonzero(conf & (track_det >= 0))[0]
+        return self._tracks(idx, Rc, tc, conf, [objs[track_det[i]] for i in idx])
 
     # ----------------------------------------------------------------- outputs
-    def _track(self, i: int, Rc: np.ndarray, tc: np.ndarray, confirmed: bool, det=None) -> Track:
-        x = self.x[i]
-        p_trk = np.array([x[0], self.y[i], x[1]])
+    def _tracks(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, conf: np.ndarray, dets=None) -> list[Track]:
+        """Tracks ``idx`` in the camera frame of (Rc, tc) (camera-to-tracking rotation, translation)."""
+        x = self.x[idx]
+        p_trk = np.stack([x[:, 0], self.y[idx], x[:, 1]], axis=1)
         loc = (p_trk - tc) @ Rc                                   # R^T (p - t)
-        vel = np.array([x[3], 0.0, x[4]]) @ Rc
-        ry = float(_wrap(_yaw_to_frame(Rc.T, np.array(x[2]))))
-        return Track(int(self.ids[i]), self.cls[i], float(self.score[i]), loc, ry, self.dims[i].copy(), vel,
-                     float(x[5]), int(self.hits[i]), int(self.misses[i]), confirmed, det)
+        vel = np.stack([x[:, 3], np.zeros(len(idx)), x[:, 4]], axis=1) @ Rc
+        ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
+        dets = dets if dets is not None else [None] * len(idx)
+        return [Track(int(self.ids[i]), self.cls[i], float(self.score[i]), loc[k], float(ry[k]), self.dims[i].copy(),
+                      vel[k], float(x[k, 5]), int(self.hits[i]), int(self.misses[i]), bool(conf[i]), dets[k])
+                for k, i in enumerate(idx)]
 
     def tracks(self, pose: np.ndarray | None = None, confirmed_only: bool = True) -> list[Track]:
         """Every live track (coasting ones too) in the camera frame of ``pose`` (the last
@@ -333,4 +351,4 @@ class Tracker:
         T = np.eye(4) if pose is None or self._T0_inv is None else self._T0_inv @ np.asarray(pose, np.float64)
         conf = self._confirmed_mask()
         m = conf if confirmed_only else np.ones(len(self), bool)
-        return [self._track(i, T[:3, :3], T[:3, 3], bool(conf[i])) for i in np.nonzero(m)[0]]
+        return self._tracks(np.nonzero(m)[0], T[:3, :3], T[:3, 3], conf)
