@@ -66,7 +66,7 @@ stereo_centernet:
     # Growth of the Car gate per metre of depth (m/m).
     track_car_gate_per_m: 0.1
     # Car white-acceleration noise density of x and z (m^2/s^3).
-    track_car_q_pos: 0.5
+    track_car_q_pos: 0.25
     # Car white-acceleration noise density of yaw (rad^2/s^3).
     track_car_q_yaw: 1.0
     # Matched frames before a Pedestrian track is confirmed and published (birth).
