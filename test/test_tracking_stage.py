@@ -1,0 +1,52 @@
+"""pipeline/tracking.py: the node's tracking stage (poses by stamp, parameters, ids per detection)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sc_ros.geometry.object3d import Object3D
+from sc_ros.pipeline.params import BY_NAME, validate
+from sc_ros.pipeline.tracking import TrackingStage, track_param_name, tracker_config_from_params
+
+
+def _pose(z):
+    T = np.eye(4)
+    T[2, 3] = z
+    return T
+
+
+def test_pose_lookup_by_stamp_and_restart():
+    st = TrackingStage(max_pose_age_s=0.2)
+    for k in range(5):
+        st.add_pose(1_000_000_000 + k * 100_000_000, _pose(k))
+    assert st.pose_at(999_999_999) is None                             # before the first pose
+    assert st.pose_at(1_250_000_000)[2, 3] == 2.0                      # the latest at or before
+    assert st.pose_at(1_400_000_000 + 200_000_000)[2, 3] == 4.0        # 0.2 s old: still used
+    assert st.pose_at(1_400_000_000 + 200_000_001) is None             # older: not
+    st.add_pose(500_000_000, _pose(9))                                 # a replay restarted
+    assert st.pose_at(600_000_000)[2, 3] == 9.0 and st.pose_at(1_250_000_000) is None   # history cleared
+
+
+def test_ids_per_detection_and_live_thresholds():
+    st = TrackingStage()
+    cars = [Object3D(cls="Car", score=0.9, dims=(1.5, 1.6, 3.9), location=(x, 1.6, 20.0)) for x in (-4.0, 4.0)]
+    ids0, marks0, tracks0 = st.step(cars, 0)
+    assert ids0 == ["", ""] and marks0 == [None, None] and tracks0 == []
+    ids1, marks1, tracks1 = st.step(cars, 100_000_000)
+    assert all(ids1) and len(set(ids1)) == 2 and {t.track_id for t in tracks1} == {int(i) for i in ids1}
+    assert all(m[0] == i and m[1].shape == (3,) for m, i in zip(marks1, ids1))
+    st.set_config(tracker_config_from_params({track_param_name("Car", "min_hits"): 5}))
+    st.reset()
+    for k in range(4):
+        ids, _, _ = st.step(cars, 200_000_000 + k * 100_000_000)
+        assert ids == ["", ""]                                         # min_hits 5 now
+    assert all(st.step(cars, 600_000_000)[0])
+
+
+def test_tracker_parameters_have_ranges_and_defaults():
+    for cls in ("Car", "Pedestrian", "Cyclist"):
+        p = BY_NAME[track_param_name(cls, "gate_m")]
+        assert not p.read_only and p.range[0] < p.default < p.range[1]
+        assert "must be in" in validate(p.name, 1000.0)
+    assert BY_NAME["tracking"].default is True and BY_NAME["odom_topic"].read_only
+    assert "one of" in validate("odom_child_axes", "sideways")
