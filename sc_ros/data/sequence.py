@@ -39,6 +39,7 @@ Frame ``f`` of sequence ``k`` of seed ``S`` is a pure function of (S, k, f, conf
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -346,6 +347,8 @@ def simulate(seed: int, index: int, config: SequenceConfig | None = None,
     ``camera``: the rig (default: the generator's KITTI-like pair at ``config.synth``'s size);
     ``config.camera_height``: its height above the ground (default drawn per sequence)."""
     cfg = config or SequenceConfig()
+    if camera is not None and (camera.width, camera.height) != (cfg.synth.width, cfg.synth.height):
+        cfg = dataclasses.replace(cfg, synth=dataclasses.replace(cfg.synth, width=camera.width, height=camera.height))
     res = Y.resources(seed, cfg.synth)
     cam = camera or res.camera
     rng = _rng(seed, index, _SIM)
