@@ -114,3 +114,18 @@ def test_read_poses_names_the_bad_line(tmp_path):
     p.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0\n")
     with pytest.raises(ValueError, match=r"pose.txt:2: expected 12"):
         read_poses(p)
+
+
+def test_rig_camera_and_height_are_inputs():
+    """Another rig: its own camera (size, focal length) and mounting height drive the render and
+    the ground plane (the labels' bottom centres lie that far below the camera)."""
+    from sc_ros.geometry.camera import kitti_like_camera
+
+    cam = kitti_like_camera().scaled(1 / 3, 1 / 3, 414, 125)
+    d = Q.simulate(11, 3, Q.SequenceConfig(frames=2, camera_height=1.2, ego_stop_prob=0.0), camera=cam)
+    fr = Q.render_frame(d, 1)
+    assert fr.sample.left.shape == (125, 414, 3) and fr.sample.camera is cam
+    g = d.ground
+    for lab in fr.sample.labels:
+        if lab.type != "DontCare":
+            assert float(np.dot(lab.location, g.up)) == pytest.approx(-1.2, abs=1e-6)
