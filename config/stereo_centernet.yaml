@@ -65,6 +65,8 @@ stereo_centernet:
     track_car_gate_m: 4.0
     # Growth of the Car gate per metre of depth (m/m).
     track_car_gate_per_m: 0.1
+    # Car Mahalanobis gate in innovation standard deviations (0 = off).
+    track_car_gate_sigma: 5.0
     # Car white-acceleration noise density of x and z (m^2/s^3).
     track_car_q_pos: 0.25
     # Car white-acceleration noise density of yaw (rad^2/s^3).
@@ -77,6 +79,8 @@ stereo_centernet:
     track_pedestrian_gate_m: 1.5
     # Growth of the Pedestrian gate per metre of depth (m/m).
     track_pedestrian_gate_per_m: 0.05
+    # Pedestrian Mahalanobis gate in innovation standard deviations (0 = off).
+    track_pedestrian_gate_sigma: 5.0
     # Pedestrian white-acceleration noise density of x and z (m^2/s^3).
     track_pedestrian_q_pos: 0.5
     # Pedestrian white-acceleration noise density of yaw (rad^2/s^3).
@@ -89,6 +93,8 @@ stereo_centernet:
     track_cyclist_gate_m: 2.5
     # Growth of the Cyclist gate per metre of depth (m/m).
     track_cyclist_gate_per_m: 0.08
+    # Cyclist Mahalanobis gate in innovation standard deviations (0 = off).
+    track_cyclist_gate_sigma: 5.0
     # Cyclist white-acceleration noise density of x and z (m^2/s^3).
     track_cyclist_q_pos: 0.8
     # Cyclist white-acceleration noise density of yaw (rad^2/s^3).

@@ -35,6 +35,7 @@ TRACK_PARAM_SPECS = (
     TrackParamSpec("max_misses", (0, 100), "missed frames a confirmed {cls} track survives (death at the next)"),
     TrackParamSpec("gate_m", (0.1, 20.0), "{cls} association gate at depth 0 (m, ground-plane centre distance)"),
     TrackParamSpec("gate_per_m", (0.0, 0.5), "growth of the {cls} gate per metre of depth (m/m)"),
+    TrackParamSpec("gate_sigma", (0.0, 50.0), "{cls} Mahalanobis gate in innovation standard deviations (0 = off)"),
     TrackParamSpec("q_pos", (0.001, 100.0), "{cls} white-acceleration noise density of x and z (m^2/s^3)"),
     TrackParamSpec("q_yaw", (0.001, 100.0), "{cls} white-acceleration noise density of yaw (rad^2/s^3)"),
 )

@@ -23,7 +23,10 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
 Association, per class: pairs are gated on the ground-plane distance (metres) between a track's
 predicted centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the
 detection's camera z, because stereo depth error grows with it); the cost of a gated pair is
-that distance over the gate plus ``iou_weight * (1 - IoU)`` of the detection's left-image box
+that distance over the gate (with ``gate_sigma`` > 0: the pair must also lie within ``gate_sigma``
+innovation standard deviations, ``S = P_xz + R_xz``, and the cost is that Mahalanobis distance over
+``gate_sigma``: a young or coasting track, whose velocity is uncertain, gets a wide gate, a settled
+one a tight gate) plus ``iou_weight * (1 - IoU)`` of the detection's left-image box
 with the track's last matched box (the image plane separates neighbours that stereo depth
 noise, mostly along the viewing ray, does not: parked rows); the Hungarian method
 (``scipy.optimize.linear_sum_assignment``) picks the assignment of least total cost.
@@ -67,6 +70,7 @@ class ClassParams:
     gate_per_m: float = 0.1              # ... growing by this many metres per metre of depth
     min_hits: int = 2                    # matched frames before a track is confirmed (birth)
     max_misses: int = 10                 # consecutive missed frames a confirmed track survives (death)
+    gate_sigma: float = 5.0              # also gate on the Mahalanobis distance, in innovation stds (0 = off)
     iou_weight: float = 1.0              # weight of (1 - 2D IoU with the track's last left box) in the cost
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
@@ -261,10 +265,19 @@ class Tracker:
             p = pm[c]
             d = np.hypot(z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None])
             gate = (p.gate_m + p.gate_per_m * np.maximum(loc_cam[di, 2], 0.0))[:, None]
+            ok_pair = d <= gate
             cost = d / gate
+            if p.gate_sigma > 0:                        # Mahalanobis distance with S = P + R (x, z)
+                S = self.P[ti][None, :, :2, :2] + Rm[di][:, None, :2, :2]          # (D, T, 2, 2)
+                r = np.stack([z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None]], -1)
+                det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+                m2 = (S[..., 1, 1] * r[..., 0] ** 2 - 2 * S[..., 0, 1] * r[..., 0] * r[..., 1]
+                      + S[..., 0, 0] * r[..., 1] ** 2) / det
+                ok_pair &= m2 <= p.gate_sigma ** 2
+                cost = np.sqrt(m2) / p.gate_sigma
             if p.iou_weight > 0:                        # image-plane overlap with the track's last box
                 cost = cost + p.iou_weight * (1.0 - iou_2d(box[di], self.box[ti]))
-            cost = np.where(d <= gate, cost, 1e9)
+            cost = np.where(ok_pair, cost, 1e9)
             r, k = linear_sum_assignment(cost)
             ok = cost[r, k] < 1e9
             det_track[di[r[ok]]] = ti[k[ok]]
