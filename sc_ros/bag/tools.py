@@ -35,10 +35,20 @@ import yaml
 
 from msg_adapters import AdapterError, RosbagsFactory, jazzy_typestore
 from msg_adapters.camera_info import StereoCameraCache
-from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array
+from msg_adapters.detections import to_detection2d_array, to_detection3d_array, to_marker_array, to_track_markers
 from msg_adapters.image import compressed_to_rgb, image_to_rgb
 from sc_ros.bag.io import AtomicBagWriter, BagError, BagReader
-from sc_ros.bag.topics import COMPRESSED, IMAGE, INFO, OUT_DET2D, OUT_DET3D, OUT_MARKERS, PRESETS
+from sc_ros.bag.topics import (
+    COMPRESSED,
+    IMAGE,
+    INFO,
+    ODOM_TOPIC,
+    OUT_DET2D,
+    OUT_DET3D,
+    OUT_MARKERS,
+    OUT_TRACKS,
+    PRESETS,
+)
 from sc_ros.model.engines import BACKENDS
 from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
@@ -56,6 +66,8 @@ class BagSettings:
     approximate_sync: bool = False
     approximate_sync_tolerance_seconds: float = 0.0
     detector_options: dict | None = None
+    tracker_config: object | None = None     # sc_ros.track.TrackerConfig (None: the defaults)
+    tracking: bool = True                     # the node's `tracking` parameter
 
     def synchronizer(self) -> StereoSynchronizer:
         return StereoSynchronizer(self.queue_size, self.approximate_sync, self.approximate_sync_tolerance_seconds)
@@ -86,6 +98,7 @@ def settings_from_args(args: argparse.Namespace) -> BagSettings:
 def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     """Take sync and detector parameters from a node params file (``<node>: ros__parameters:``)."""
     from sc_ros.pipeline.params import DETECTOR_LOAD_OPTIONS, DETECTOR_OPTIONS, validate
+    from sc_ros.pipeline.tracking import tracker_config_from_params
 
     try:
         doc = yaml.safe_load(Path(path).read_text())
@@ -104,6 +117,8 @@ def apply_params_file(s: BagSettings, path: str) -> BagSettings:
     s.approximate_sync_tolerance_seconds = float(params.get("approximate_sync_tolerance_seconds",
                                                             s.approximate_sync_tolerance_seconds))
     s.detector_options = {k: params[k] for k in DETECTOR_OPTIONS if k in params}
+    s.tracking = bool(params.get("tracking", True))
+    s.tracker_config = tracker_config_from_params(params)
     for extra in ("model_path", *DETECTOR_LOAD_OPTIONS, "class_names", "max_depth"):
         if extra in params:
             s.detector_options[extra] = params[extra]
@@ -313,22 +328,52 @@ def _prepare_frames(reader: BagReader, settings: BagSettings, store, copy: tuple
     put(("end",))
 
 
+def odometry_poses(reader: BagReader, topic: str, store, stage) -> int:
+    """Feed the nav_msgs/Odometry messages on ``topic`` to ``stage`` (``TrackingStage.add_pose``;
+    child frame = a body frame at the left camera, ``msg_adapters/odometry.py``), in stamp order;
+    returns how many."""
+    from msg_adapters.odometry import camera_pose_from_odometry
+
+    got = []
+    for raw in reader.messages(topics=[topic]):
+        msg = store.deserialize_cdr(raw.data, raw.msgtype)
+        try:
+            got.append((_stamp(msg), camera_pose_from_odometry(msg, "body")))
+        except AdapterError as exc:
+            reader.report.skipped.append(f"{topic} @ {raw.log_time}: {exc}")
+    stage.history = max(stage.history, len(got))
+    for stamp, pose in sorted(got, key=lambda x: x[0]):
+        stage.add_pose(stamp, pose)
+    return len(got)
+
+
 def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_inputs: bool = True,
-            progress: bool | None = None, copy_other: bool = True) -> dict:
+            progress: bool | None = None, copy_other: bool = True, tracker=None,
+            odom_topic: str | None = ODOM_TOPIC) -> dict:
     """Run ``detector`` on every stereo set of ``in_path`` and write ``out_path`` (MCAP rosbag2).
 
     Published detections are those of ``class_names`` (detector options; default every class
     of the model) up to ``max_depth`` m (0 / absent: the model's training depth range), as in
     the node (:mod:`sc_ros.pipeline.output_filter`). Copied topics keep their log times and
-    recorded QoS profiles. Returns a summary dict: frames, seconds, frames_per_s, pipeline_s,
-    detections, bad_frames, skipped (damage report), recovered, interrupted, out, pairing
-    (:func:`pairing_report`), max_depth, classes.
+    recorded QoS profiles.
+
+    With ``tracker`` (``pipeline.tracking.TrackingStage``) the detections are tracked: ``Detection3D.id``
+    holds the track id of confirmed tracks, markers show it with a velocity arrow, and
+    ``/stereo_centernet/tracks`` carries every confirmed track; poses come from ``odom_topic``
+    (nav_msgs/Odometry) when the bag has it (the latest at or before each image, at most 0.2 s
+    old; without one the tracker works in the camera frame).
+
+    Returns a summary dict: frames, seconds, frames_per_s, pipeline_s, detections, bad_frames,
+    skipped (damage report), recovered, interrupted, out, pairing (:func:`pairing_report`),
+    max_depth, classes (and tracks, odometry with a tracker).
     """
     from tqdm import tqdm
 
     from sc_ros.pipeline.output_filter import effective_max_depth, keep, published_classes
 
     reader = BagReader(in_path)  # fails before anything is written
+    if tracker is not None and odom_topic and odom_topic in reader.topics:
+        odometry_poses(reader, odom_topic, jazzy_typestore(), tracker)
     slots = resolve_topics(reader, settings.topics)
     store = jazzy_typestore()
     f = RosbagsFactory(store)
@@ -381,10 +426,17 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                 objects = keep(detector.detect(left, right, camera), classes, max_depth)
                 summary["pipeline_s"] += time.perf_counter() - tp
                 header = li.header
+                ids = tracks = None
+                if tracker is not None:
+                    summary["odometry"] = summary.get("odometry", 0) + (tracker.pose_at(st.stamp) is not None)
+                    ids, tracks, state = tracker.step(objects, st.stamp)
+                    summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
+                    writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
+                                 to_track_markers(state, header, 0.0, f))
                 writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
-                             to_detection3d_array(objects, header, f))
+                             to_detection3d_array(objects, header, f, ids))
                 writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
-                             to_marker_array(objects, header, 0.0, f))
+                             to_marker_array(objects, header, 0.0, f, tracks=tracks))
                 writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
                              to_detection2d_array(objects, header, f))
                 summary["frames"] += 1
@@ -404,6 +456,8 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     out = writer.close()
     reader.close()
     el = time.perf_counter() - t0
+    if "tracks" in summary:
+        summary["tracks"] = len(summary["tracks"])
     summary.update(seconds=el, frames_per_s=summary["frames"] / el if el > 0 else 0.0, out=str(out),
                    skipped=list(reader.report.skipped), recovered=reader.report.recovered,
                    pairing=pairing_report(stamps, syncs[0] if syncs else None, settings))
@@ -545,6 +599,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--max-input-pixels", type=int, default=None,
                    help="pixel budget of the camera-normalised network input (default: the detector's)")
+    p.add_argument("--no-tracking", action="store_true", help="detect only (no track ids, no /stereo_centernet/tracks)")
+    p.add_argument("--odom-topic", default=ODOM_TOPIC,
+                   help="nav_msgs/Odometry topic of the rig's poses for tracking (default %(default)s, if present)")
     _topic_args(p)
     p = sub.add_parser("replay", help="publish a recording onto ROS topics with its timing")
     p.add_argument("bag")
@@ -565,6 +622,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", default=None, metavar="NAME",
                    help="a camera rig preset (kitti, hd720_b012, fhd_b030, vga_b006) instead of --width/--height")
     p.add_argument("--rate", type=float, default=10.0, help="frames per second of the recording")
+    p.add_argument("--sequence", action="store_true",
+                   help="one temporally coherent drive (sc_ros/data/sequence.py) with /odom (nav_msgs/Odometry)")
 
 
 def _detector(args, settings: BagSettings):
@@ -601,8 +660,13 @@ def run(args: argparse.Namespace) -> int:
                 detector = _detector(args, settings)
             except (OSError, ValueError, RuntimeError) as exc:
                 raise BagError(f"cannot load the model: {exc}") from None
+            tracker = None
+            if not args.no_tracking and settings.tracking:
+                from sc_ros.pipeline.tracking import TrackingStage
+
+                tracker = TrackingStage(settings.tracker_config)
             s = process(args.input, args.output, detector, settings, copy_inputs=not args.no_copy_inputs,
-                        copy_other=not args.no_copy_other)
+                        copy_other=not args.no_copy_other, tracker=tracker, odom_topic=args.odom_topic)
             print(f"processed {s['frames']} frames in {s['seconds']:.1f} s ({s['frames_per_s']:.2f} frames/s), "
                   f"{s['detections'] / max(1, s['frames']):.2f} detections per frame -> {s['out']}")
             pr = s["pairing"]
@@ -644,7 +708,8 @@ def run(args: argparse.Namespace) -> int:
             from sc_ros.bag.demo_recording import make_demo
 
             out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
-                            width=args.width, height=args.height, rate_hz=args.rate, rig=args.rig)
+                            width=args.width, height=args.height, rate_hz=args.rate, rig=args.rig,
+                            sequence=args.sequence)
             print(f"wrote {args.frames} stereo frames to {out}")
             return 0
     except BagError as exc:

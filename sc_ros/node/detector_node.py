@@ -50,11 +50,19 @@ from visualization_msgs.msg import MarkerArray
 
 from msg_adapters import AdapterError
 from msg_adapters.camera_info import StereoCameraCache
-from msg_adapters.detections import label_info, to_detection2d_array, to_detection3d_array, to_marker_array
+from msg_adapters.detections import (
+    label_info,
+    to_detection2d_array,
+    to_detection3d_array,
+    to_marker_array,
+    to_track_markers,
+)
 from msg_adapters.image import array_to_image, compressed_to_rgb, image_to_rgb
+from msg_adapters.odometry import camera_pose_from_odometry
 from sc_ros.pipeline.output_filter import effective_max_depth, keep, published_classes
 from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
 from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
+from sc_ros.pipeline.tracking import TrackingStage, tracker_config_from_params
 
 INPUTS = (("left_image", "left/image_rect"), ("right_image", "right/image_rect"),
           ("left_info", "left/camera_info"), ("right_info", "right/camera_info"))
@@ -137,6 +145,7 @@ class StereoCenterNetCore:
         self.classes: list[str] = []
         self.max_depth = float("inf")
         self._reset_stats()
+        self.tracking = TrackingStage(tracker_config_from_params(self.p))
 
     # ---- statistics -------------------------------------------------------------------
     def _reset_stats(self) -> None:
@@ -186,6 +195,7 @@ class StereoCenterNetCore:
         if self.detector is not None and any(prm.name in ("class_names", "max_depth") for prm in params):
             self._resolve_outputs()
         opts = {k: self.p[k] for k in DETECTOR_OPTIONS}
+        self.tracking.set_config(tracker_config_from_params(self.p))
         det = self.detector
         if det is not None:
             det.set_options(**opts)  # takes effect on the next frame
@@ -254,12 +264,18 @@ class StereoCenterNetCore:
         self._jump_cb = n.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
             post_callback=self._on_clock_jump)
+        self.odom_sub = None
+        if self.p["odom_topic"]:
+            from nav_msgs.msg import Odometry
+
+            self.odom_sub = n.create_subscription(Odometry, self.p["odom_topic"], self._on_odometry, 50)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {
             "det3d": n.create_publisher(Detection3DArray, "detections_3d", 10),
             "det2d": n.create_publisher(Detection2DArray, "~/detections_2d", 10),
             "markers": n.create_publisher(MarkerArray, "~/markers", 10),
+            "tracks": n.create_publisher(MarkerArray, "~/tracks", 10),
             "debug": n.create_publisher(Image, "~/debug_image", 2),
             "label_info": n.create_publisher(LabelInfo, "label_info", latched),
             "diag": n.create_publisher(DiagnosticArray, "/diagnostics", 10),
@@ -345,6 +361,9 @@ class StereoCenterNetCore:
         for s in self.subs:
             n.destroy_subscription(s)
         self.subs = []
+        if getattr(self, "odom_sub", None) is not None:
+            n.destroy_subscription(self.odom_sub)
+            self.odom_sub = None
         self.sub_by_slot = {}
         for attr in ("_diag_timer", "_qos_timer"):
             if getattr(self, attr) is not None:
@@ -356,6 +375,7 @@ class StereoCenterNetCore:
         for p in self.pubs.values():
             n.destroy_publisher(p)
         self.pubs = {}
+        self.tracking.reset()  # deactivation forgets every track
 
     # ---- input ------------------------------------------------------------------------
     def _on_image(self, side: str, msg: Image) -> None:
@@ -370,6 +390,12 @@ class StereoCenterNetCore:
         self.last_info_time[side] = time.monotonic()
         self._info_stamps[side].append(_stamp_ns(msg.header))
         self._offer(f"{side}_info", msg)
+
+    def _on_odometry(self, msg: Any) -> None:
+        try:
+            self.tracking.add_pose(_stamp_ns(msg.header), camera_pose_from_odometry(msg, self.p["odom_child_axes"]))
+        except AdapterError as exc:
+            self._bad_input("odometry", str(exc))
 
     def _offer(self, slot: str, msg: Any) -> None:
         stamp = _stamp_ns(msg.header)
@@ -434,9 +460,13 @@ class StereoCenterNetCore:
         t2 = time.perf_counter()
         objects = keep(objects, self.classes, self.max_depth)
         header = li_img.header
-        self.pubs["det3d"].publish(to_detection3d_array(objects, header))
+        ids = marks = None
+        if self.p["tracking"]:
+            ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]))
+            self.pubs["tracks"].publish(to_track_markers(tracks, header, self.p["marker_lifetime"]))
+        self.pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
         self.pubs["det2d"].publish(to_detection2d_array(objects, header))
-        self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"]))
+        self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"], tracks=marks))
         if self.p["publish_debug_image"] and self.pubs["debug"].get_subscription_count() > 0:
             from sc_ros.node.debug_view import render_debug_image
 

@@ -42,6 +42,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N images")
     p.add_argument("--max-input-pixels", type=int, default=None,
                    help="pixel budget of the camera-normalised network input (default: the detector's)")
+    p.add_argument("--track", action="store_true",
+                   help="--data is a KITTI tracking folder: track each sequence and write OUT/SSSS.txt track results "
+                        "and OUT/detections/SSSS.txt (sc_ros/track/files.py)")
+    p.add_argument("--no-odometry", action="store_true",
+                   help="with --track: ignore the sequences' ego poses (track in the camera frame)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
               "max_input_pixels"):
         if getattr(args, k) is not None:
             opts[k] = getattr(args, k)
+    if args.track:
+        from sc_ros.track.files import detect_and_track
+
+        return detect_and_track(args, opts)
     try:  # a bad folder, split or model is reported, not raised (CheckpointError is a ValueError)
         ds = KittiObjectDataset(args.data, split=args.split, classes=None)
         ids = ds.ids[: args.limit] if args.limit else ds.ids

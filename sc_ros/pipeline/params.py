@@ -11,6 +11,7 @@ from typing import Any
 
 from sc_ros.model.engines import BACKENDS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES, SOLVE_MAX_RESIDUAL_PX
+from sc_ros.pipeline.tracking import tracking_params
 
 INPUT_RELIABILITY = ("auto", "best_effort", "reliable")
 IMAGE_TRANSPORTS = ("raw", "compressed")
@@ -84,6 +85,7 @@ PARAMS: tuple[Param, ...] = (
     Param("diag_error_processing_ms", 5000.0, "ERROR when p95 processing time exceeds this (ms).",
           range=(1.0, 1e6)),
 )
+PARAMS += tracking_params(Param)
 
 BY_NAME = {p.name: p for p in PARAMS}
 
