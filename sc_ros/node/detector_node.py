@@ -156,6 +156,8 @@ class StereoCenterNetCore:
         self.worker_dropped = 0
         self.frames_out = 0
         self.last_error = ""
+        self.input_plan = None              # the camera normalisation of the last frame (InputPlan)
+        self._budget_logged: set = set()    # camera sizes whose pixel-budget reduction was logged
         self.last_image_time = {"left": 0.0, "right": 0.0}
         self.last_info_time = {"left": 0.0, "right": 0.0}
         self._cameras = StereoCameraCache()
@@ -458,6 +460,7 @@ class StereoCenterNetCore:
         t1 = time.perf_counter()
         objects = det.detect(left, right, camera)
         t2 = time.perf_counter()
+        self._note_input_plan(getattr(det, "last_input", None), camera)
         objects = keep(objects, self.classes, self.max_depth)
         header = li_img.header
         ids = marks = None
@@ -547,6 +550,20 @@ class StereoCenterNetCore:
                     self._topic_problem(slot, "image_transport", f"nothing arrives on {topic} but {other} has "
                                                                  f"publishers: set image_transport: {mode}")
 
+    def _note_input_plan(self, plan, camera) -> None:
+        """Keep the last camera normalisation for diagnostics; log once per camera size when the
+        pixel budget (max_input_pixels) shrank the input below the focal-normalised size."""
+        if plan is None:
+            return
+        self.input_plan = plan
+        if plan.budget_limited and camera.size not in self._budget_logged:
+            self._budget_logged.add(camera.size)
+            self.log.warning(
+                f"{camera.width}x{camera.height} camera (fx {camera.fx:.0f} px): network input {plan.content[0]}x"
+                f"{plan.content[1]} is scaled {plan.scale[0]:.3f}, below the model's training focal length, to fit "
+                f"max_input_pixels {self.p['max_input_pixels']}; objects look smaller than in training (raise "
+                f"max_input_pixels, at a higher cost per frame)")
+
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         self._check_camera_info(now)
@@ -590,6 +607,11 @@ class StereoCenterNetCore:
             "time_jumps": str(st_sync.time_jumps),
             "last_error": self.last_error,
         }
+        if self.input_plan is not None:
+            ip = self.input_plan
+            values["network_input"] = f"{ip.size[0]}x{ip.size[1]} ({ip.content[0]}x{ip.content[1]} image)"
+            values["input_scale"] = f"{ip.scale[0]:.4f}"
+            values["input_budget_limited"] = "true" if ip.budget_limited else "false"
         for slot, count in st_sync.unpaired().items():
             values[f"messages_unpaired.{slot}"] = str(count)
         for slot in self.topics:
