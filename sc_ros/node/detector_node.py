@@ -320,11 +320,17 @@ class StereoCenterNetCore:
     def _on_clock_jump(self, jump) -> None:
         # Reset unless the stamps already did (the first message of a replayed pass may
         # arrive before its /clock): the queues then hold the new pass.
-        if jump.delta.nanoseconds < 0 and self.sync.reset_if_ahead_of(self.node.get_clock().now().nanoseconds):
-            self._time_jump(f"/clock jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s")
+        now = self.node.get_clock().now().nanoseconds
+        if jump.delta.nanoseconds < 0 and self.sync.reset_if_ahead_of(now):
+            self._time_jump(f"/clock jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s", now + self.sync.window_ns())
 
-    def _time_jump(self, why: str) -> None:
-        """Log a synchroniser reset (counted by the synchroniser)."""
+    def _time_jump(self, why: str, until_ns: int) -> None:
+        """Log a synchroniser reset (counted by the synchroniser); forget the loss monitor's
+        stamps after ``until_ns`` (the old timeline), so they are not taken for missing images."""
+        for dq in (*self._image_stamps.values(), *self._info_stamps.values()):
+            kept = [t for t in dq if t <= until_ns]
+            dq.clear()
+            dq.extend(kept)
         self._jumps_logged = self.sync.stats.time_jumps
         self.log.warning(f"time jump: {why}; synchroniser reset (recording replayed or restarted, or a "
                          f"simulation reset), {self.sync.stats.time_jumps} so far")
@@ -372,7 +378,7 @@ class StereoCenterNetCore:
         sets = self.sync.add(slot, stamp, msg)
         if self.sync.stats.time_jumps != self._jumps_logged:
             self._time_jump(f"{self.topics[slot][0]} stamp {stamp / 1e9:.3f} s is older than the newest by more "
-                            f"than the sync window")
+                            f"than the sync window", stamp)
         for s in sets:
             with self._lock:
                 if self._pending is not None:
