@@ -126,6 +126,14 @@ class StereoSynchronizer:
         self.stats.time_jumps += 1
         return n
 
+    def reset_if_ahead_of(self, now_ns: int) -> bool:
+        """Reset if the newest stamp lies more than the window after ``now_ns`` (a clock that
+        jumped back); False if the stream already restarted near ``now_ns``."""
+        if self._newest is None or self._newest <= int(now_ns) + self.window_ns():
+            return False
+        self.reset()
+        return True
+
     def add(self, slot: str, stamp_ns: int, msg: Any) -> list[SyncedSet]:
         """Queue one message; return the sets it completes (oldest first)."""
         if slot not in self._q:
