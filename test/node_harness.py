@@ -25,7 +25,12 @@ MARKER = (13, 37, 42)  # top-left pixel value that makes the fault-injecting det
 
 
 def make_checkpoint(path: Path, width: int = 256, height: int = 96, seed: int = 0) -> Path:
-    """A random-initialised checkpoint (3 classes) at a small input size."""
+    """A random-initialised checkpoint (3 classes) at a small input size. Its box heads are
+    constant (12 x 12 px left boxes, the right box 4 px to the left), so every top-K detection
+    passes the solver's measurement checks (random box heads give degenerate boxes, which
+    the detector drops)."""
+    import math
+
     import torch
 
     from sc_ros.model.checkpoint import save_checkpoint
@@ -34,7 +39,13 @@ def make_checkpoint(path: Path, width: int = 256, height: int = 96, seed: int = 
 
     torch.manual_seed(seed)
     cfg = ModelConfig(class_names=("Car", "Pedestrian", "Cyclist"), input_width=width, input_height=height)
-    return save_checkpoint(path, StereoCenterNet(cfg), cfg)
+    net = StereoCenterNet(cfg)
+    with torch.no_grad():
+        for name, bias in (("wh", (3.0, 3.0)), ("lr", (-1.0, 0.0)), ("wr", (-math.log(3.0),))):  # cells
+            conv = net.heads.out[name]
+            conv.weight.zero_()
+            conv.bias.copy_(torch.tensor(bias))
+    return save_checkpoint(path, net, cfg)
 
 
 class NodeProcess:

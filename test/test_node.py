@@ -42,7 +42,9 @@ def test_detections_carry_the_input_header_and_markers_start_with_deleteall(faul
     assert _send_and_wait(client, f, n), node.output()[-3000:]
     msg = client.det3d[-1]
     assert msg.header.stamp == f["left_image"].header.stamp and msg.header.frame_id == "left_optical"
-    assert len(msg.detections) == 5  # score_threshold 0 -> top-K
+    # score_threshold 0 -> top-K, less the random peaks whose boxes lie in the padding (outside
+    # the image: degenerate boxes, dropped by the solve's measurement checks)
+    assert 0 < len(msg.detections) <= 5
     for d in msg.detections:
         assert d.results[0].hypothesis.class_id in ("Car", "Pedestrian", "Cyclist")
         assert all(math.isfinite(v) for v in (d.bbox.center.position.x, d.bbox.center.position.z))
@@ -76,7 +78,7 @@ def test_live_score_threshold_and_rejected_values(fault_node):
     assert client.set_params("/stereo_centernet", score_threshold=0.0)[0].successful
     n = len(client.det3d)
     assert _send_and_wait(client, stereo_frame(201), n)
-    assert len(client.det3d[-1].detections) == 5
+    assert 0 < len(client.det3d[-1].detections) <= 5
 
 
 def _bad_frames():
