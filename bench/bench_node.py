@@ -47,7 +47,7 @@ def main() -> None:
 
         client.node.create_subscription(DiagnosticArray, "stereo_centernet/timing", on_timing, 50)
         try:
-            assert client.wait_connected(60), node.output()
+            assert client.wait_connected(300), node.output()  # a cold engine conversion comes first
             e2e, pipe = [], []
             for i in range(FRAMES + 2):
                 f = stereo_frame(10_000 + i, 1280, 384)
