@@ -126,7 +126,9 @@ def test_resume_gives_the_same_next_loss(tmp_path):
 
 def test_init_starts_a_new_run_from_checkpoint_weights(tmp_path):
     """``train.init``: the weights of a checkpoint (here one written after 3 steps) start a
-    fresh run (step 0, new optimizer); a checkpoint of another network is refused by name."""
+    fresh run (step 0, new optimizer); another class list is adapted by class name (the per-class
+    heatmap channels; new classes start from the first old class), a checkpoint of another
+    network is refused by name."""
     from sc_ros.model.checkpoint import CheckpointError
 
     src = BoxSource(4, 128, 64)
@@ -143,8 +145,16 @@ def test_init_starts_a_new_run_from_checkpoint_weights(tmp_path):
     assert all(torch.equal(state[k], v) for k, v in ckpt["model"].items())
     fresh = train.Trainer(copy.deepcopy(base), source=src, augment=shift_augment, quiet=True).model.state_dict()
     assert any(not torch.equal(fresh[k], v) for k, v in ckpt["model"].items())
+    more = copy.deepcopy(init_cfg)
+    more["model"]["class_names"] = [*base["model"].get("class_names", ["Car"]), "Cyclist"]
+    grown = train.Trainer(more, source=src, augment=shift_augment, quiet=True).model.state_dict()
+    w = ckpt["model"]["heads.out.hm.weight"]
+    assert grown["heads.out.hm.weight"].shape[0] == w.shape[0] + 1
+    assert torch.equal(grown["heads.out.hm.weight"][: w.shape[0]], w)
+    assert torch.equal(grown["heads.out.hm.weight"][-1], w[0])
+    assert all(torch.equal(grown[k], v) for k, v in ckpt["model"].items() if not k.startswith("heads.out.hm."))
     other = copy.deepcopy(init_cfg)
-    other["model"]["class_names"] = ["Car", "Pedestrian"]
+    other["model"]["keypoints"] = "none"
     with pytest.raises(CheckpointError, match="train.init"):
         train.Trainer(other, source=src, augment=shift_augment, quiet=True)
 
