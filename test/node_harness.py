@@ -154,7 +154,22 @@ class Client:
         return cond()
 
     def wait_connected(self, timeout: float = 30.0) -> bool:
-        return self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in self.pub.values()), timeout)
+        """Every input topic has a subscriber, and a reliable publisher's subscriber is reliable
+        too: the node (input_reliability auto) re-subscribes reliable once it sees reliable
+        publishers, and a one-shot message sent before that swap would be lost."""
+        from rclpy.qos import ReliabilityPolicy
+
+        def ready() -> bool:
+            for p in self.pub.values():
+                subs = self.node.get_subscriptions_info_by_topic(p.topic_name)
+                if not subs:
+                    return False
+                if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE and any(
+                        s.qos_profile.reliability != ReliabilityPolicy.RELIABLE for s in subs):
+                    return False
+            return True
+
+        return self.spin_until(ready, timeout)
 
     def publish(self, frame: dict) -> None:
         for slot in ("left_info", "right_info", "left_image", "right_image"):

@@ -17,10 +17,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Third-party modules the package imports -> the rosdep key that provides them.
 IMPORT_KEYS = {"numpy": "python3-numpy", "cv2": "python3-opencv", "yaml": "python3-yaml", "tqdm": "python3-tqdm",
-               "matplotlib": "python3-matplotlib", "torch": "python3-torch", "rosbags": "python3-rosbags-pip"}
-# Imported but not run dependencies: `sc-ros export` only (requirements.txt has them), and the
-# MCAP chunk codecs that rosbags itself requires.
-NOT_RUN_DEPS = {"onnx", "onnxruntime", "zstandard", "lz4"}
+               "matplotlib": "python3-matplotlib", "torch": "python3-torch", "rosbags": "python3-rosbags-pip",
+               "scipy": "python3-scipy"}
+# Imported but not run dependencies (requirements.txt has them; no rosdep key): the optional
+# inference engines (a missing one falls back to torch), `sc-ros export`, TrackEval for
+# `sc-ros eval-tracking` only, and the MCAP chunk codecs that rosbags itself requires.
+NOT_RUN_DEPS = {"onnx", "onnxruntime", "openvino", "trackeval", "zstandard", "lz4"}
 
 
 def _imported_top_level_modules() -> set[str]:
