@@ -156,3 +156,20 @@ def test_the_pixel_budget_scales_large_images_further():
     assert plan.scale[0] == pytest.approx(plan.scale[1], rel=5e-3)
     with pytest.raises(ValueError, match="focal"):
         plan_input(640, 480, 0.0, 380.0, FOCAL)
+
+
+def test_heatmap_peaks_in_the_padding_are_not_detections():
+    """Centre-heatmap cells over the black padding are zeroed before the top-K (their boxes would
+    map outside the camera image); cells over the image keep their values."""
+    import torch
+
+    from sc_ros.pipeline.detector import Preprocessed, _mask_padding
+
+    plan = plan_input(320, 96, 186.0, 186.0, 144.0)  # 248x74 in 256x96
+    assert plan.content == (248, 74) and plan.size == (256, 96)
+    img = np.zeros((96, 256, 3), np.uint8)
+    out = {"hm": torch.ones(2, 3, 24, 64), "wh": torch.ones(2, 2, 24, 64)}
+    _mask_padding(out, [Preprocessed(img, img, plan.scale, plan), Preprocessed(img, img, (1.0, 1.0), None)])
+    hm = out["hm"].numpy()
+    assert hm[0, :, :19, :62].min() == 1.0 and hm[0, :, 19:].max() == 0.0 and hm[0, :, :, 62:].max() == 0.0
+    assert hm[1].min() == 1.0 and out["wh"].min() == 1.0  # a fixed-input image and other heads untouched

@@ -202,6 +202,7 @@ class StereoDetector:
         pre = _common_size(pre)
         t1 = time.perf_counter()
         out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
+        _mask_padding(out, pre)
         t2 = time.perf_counter()
         dets = self._decode(out)
         t3 = time.perf_counter()
@@ -341,6 +342,24 @@ class StereoDetector:
                                 box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out
+
+
+def _mask_padding(out: dict, pre: list[Preprocessed]) -> None:
+    """Zero the centre heatmaps over each image's black padding (in place): a peak there is no
+    object of the camera image (its box maps outside the image and would only be dropped as an
+    invalid measurement), and the top-K should go to the image itself."""
+    from sc_ros.model.config import DOWN_RATIO
+
+    for key in ("hm", "hm_r"):
+        if key not in out or all(p.plan is None for p in pre):
+            continue
+        hm = out[key].clone()  # inference tensors cannot be changed in place
+        for i, p in enumerate(pre):
+            if p.plan is not None:
+                w, h = -(-p.plan.content[0] // DOWN_RATIO), -(-p.plan.content[1] // DOWN_RATIO)
+                hm[i, :, h:, :] = 0
+                hm[i, :, :, w:] = 0
+        out[key] = hm
 
 
 def _common_size(pre: list[Preprocessed]) -> list[Preprocessed]:
