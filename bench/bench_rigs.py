@@ -19,7 +19,7 @@ import torch
 
 from bench.common import record, write_results
 from sc_ros.data.rigs import PRESETS
-from sc_ros.pipeline.eval_rigs import DEFAULT_SEED, _synth, evaluate_rig
+from sc_ros.pipeline.eval_rigs import DEFAULT_SEED, evaluate_rig, render_rig
 
 FRAMES = 20
 
@@ -49,7 +49,7 @@ def main() -> None:
         root = Path(tmp)
         rows = {}
         for name in PRESETS:
-            _synth(root / name / "data", name, FRAMES, DEFAULT_SEED, 2)
+            render_rig(root / name / "data", name, FRAMES, DEFAULT_SEED, 2)
             rows[name] = r = evaluate_rig(det, name, root / name / "data", root / name / "pred")
             worst = max((b["ratio"] for b in r["depth"] if b["ratio"] is not None), default=float("nan"))
             detail = {"frames": FRAMES, "seed": DEFAULT_SEED, "network_input": r["network_input"],

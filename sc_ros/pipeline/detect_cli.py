@@ -49,11 +49,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --track: ignore the sequences' ego poses (track in the camera frame)")
 
 
+def write_results(out: Path, image_id: str, objects) -> list:
+    """``out/<id>.txt`` (KITTI result lines) and ``out/right/<id>.txt`` (the parallel right boxes,
+    as ``sc-ros eval --pred-right`` reads them) of one image; returns the result labels.
+    ``out/right`` must exist."""
+    from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
+
+    labels = [label_from_object(o) for o in objects]
+    write_label_file(out / f"{image_id}.txt", labels)
+    write_label_file(out / "right" / f"{image_id}.txt",
+                     [KittiLabel(type=o.cls, bbox=o.box_right, score=o.score) for o in objects])
+    return labels
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from sc_ros.data.kitti import KittiObjectDataset
-    from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
     from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     opts = {"dense_alignment": args.align}
@@ -86,8 +98,6 @@ def run(args: argparse.Namespace) -> int:
         s = ds[i]
         objects = det.detect(s.left, s.right, s.camera)
         n_obj += len(objects)
-        write_label_file(out / f"{s.image_id}.txt", [label_from_object(o) for o in objects])
-        write_label_file(out / "right" / f"{s.image_id}.txt",
-                         [KittiLabel(type=o.cls, bbox=o.box_right, score=o.score) for o in objects])
+        write_results(out, s.image_id, objects)
     print(f"{len(ids)} images, {n_obj} detections -> {out} (right boxes in {out / 'right'})")
     return 0

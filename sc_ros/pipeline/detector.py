@@ -58,7 +58,6 @@ import dataclasses
 import os
 import time
 
-import cv2
 import numpy as np
 
 from sc_ros.geometry import box3d
@@ -102,14 +101,9 @@ def fit_to_input(img: np.ndarray, width: int, height: int,
     cw, ch = min(int(cw), width), min(int(ch), height)
     h, w = img.shape[:2]
     s = min(1.0, cw / w, ch / h)
-    sx = sy = 1.0
-    if s < 1.0:
-        nw, nh = min(cw, max(1, round(w * s))), min(ch, max(1, round(h * s)))
-        img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
-        sx, sy = nw / w, nh / h
-    out = np.zeros((height, width, 3), np.uint8)
-    out[: img.shape[0], : img.shape[1]] = img
-    return out, (sx, sy)
+    nw, nh = (min(cw, max(1, round(w * s))), min(ch, max(1, round(h * s)))) if s < 1.0 else (w, h)
+    plan = InputPlan((nw / w, nh / h), (nw, nh), (width, height), False)
+    return resample(img, plan), plan.scale
 
 
 class StereoDetector:

@@ -88,7 +88,7 @@ def depth_table(pairs: list[tuple[float, float]], fb: float, bins=DEPTH_BINS) ->
     return rows
 
 
-def _synth(folder: Path, rig: str, frames: int, seed: int, workers: int) -> None:
+def render_rig(folder: Path, rig: str, frames: int, seed: int, workers: int) -> None:
     """Render the rig's frames into ``folder`` unless it already holds exactly these."""
     info = folder / "synth.json"
     if info.is_file():
@@ -114,9 +114,9 @@ def evaluate_rig(detector, rig_name: str, data: Path, pred: Path, quiet: bool = 
     from tqdm import tqdm
 
     from sc_ros.data.kitti import KittiObjectDataset
-    from sc_ros.data.kitti_label import KittiLabel, label_from_object, write_label_file
     from sc_ros.data.rigs import PRESETS
     from sc_ros.eval.kitti import evaluate
+    from sc_ros.pipeline.detect_cli import write_results
 
     ds = KittiObjectDataset(data, split=None, classes=None)
     (pred / "right").mkdir(parents=True, exist_ok=True)
@@ -126,10 +126,7 @@ def evaluate_rig(detector, rig_name: str, data: Path, pred: Path, quiet: bool = 
         t0 = time.perf_counter()
         objects = detector.detect(s.left, s.right, s.camera)
         times.append(time.perf_counter() - t0)
-        labs = [label_from_object(o) for o in objects]
-        write_label_file(pred / f"{s.image_id}.txt", labs)
-        write_label_file(pred / "right" / f"{s.image_id}.txt",
-                         [KittiLabel(type=o.cls, bbox=o.box_right, score=o.score) for o in objects])
+        labs = write_results(pred, s.image_id, objects)
         gts.append(s.labels)
         dts.append(labs)
         pairs += match_depth_errors(s.labels, labs)
@@ -202,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     rows = {}
     for name in names:
-        _synth(out / name / "data", name, args.frames, args.seed, args.workers)
+        render_rig(out / name / "data", name, args.frames, args.seed, args.workers)
         rows[name] = evaluate_rig(det, name, out / name / "data", out / name / "pred", quiet=False)
     sys.stdout.write(format_table(rows))
     g = goals(rows)
