@@ -13,10 +13,12 @@ from sc_ros.pipeline.detector import StereoDetector  # noqa: E402
 
 
 class FaultInjectingDetector(StereoDetector):
-    def detect(self, left, right, camera):
-        if tuple(int(v) for v in left[0, 0]) == MARKER:
+    # prepare is the first stage the node runs (and detect's first step), so the fault is
+    # raised inside the pipeline whichever way the node runs it
+    def prepare(self, lefts, rights, cameras):
+        if tuple(int(v) for v in lefts[0][0, 0]) == MARKER:
             raise RuntimeError("injected fault inside the pipeline")
-        return super().detect(left, right, camera)
+        return super().prepare(lefts, rights, cameras)
 
 
 def factory(p):

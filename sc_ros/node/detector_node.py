@@ -8,10 +8,13 @@ Inputs (relative, remappable): ``left/image_rect``, ``left/camera_info``,
 (diagnostic_msgs/DiagnosticArray per processed frame, header = the frame's: its own
 pipeline and stage times, for per-frame latency accounting).
 
-Threading: subscription callbacks only feed the synchroniser; a worker thread runs the
-detector on the newest synchronised set. A set that arrives while the worker is busy
-replaces the waiting one (the replaced set is counted as dropped), so latency stays
-bounded when input outpaces the model. Bad input never kills the node: each problem is
+Threading: subscription callbacks only feed the synchroniser; the newest synchronised set
+goes to a frame pipeline (:mod:`sc_ros.pipeline.staged`). With ``pipelined`` (default) it has
+three threads: conversion + camera normalisation, the network, then geometry + publishing, so
+frame n+1 is prepared and frame n-1 finished while the network runs on frame n; without it one
+worker runs the three in turn. A set that arrives while the first stage is busy replaces the
+waiting one (the replaced set is counted as dropped), so latency stays bounded when input
+outpaces the model; frames leave in order. Bad input never kills the node: each problem is
 logged (throttled per kind), counted by kind in diagnostics, and the frame is skipped.
 
 Input robustness (subscription side): ``image_transport`` raw | compressed (CompressedImage
@@ -28,8 +31,8 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import sys
-import threading
 import time
 import traceback
 from typing import Any
@@ -61,6 +64,7 @@ from msg_adapters.image import array_to_image, compressed_to_rgb, image_to_rgb
 from msg_adapters.odometry import camera_pose_from_odometry
 from sc_ros.pipeline.output_filter import effective_max_depth, keep, published_classes
 from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
+from sc_ros.pipeline.staged import StagedRunner
 from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
 from sc_ros.pipeline.tracking import TrackingStage, tracker_config_from_params
 
@@ -70,6 +74,21 @@ LOG_THROTTLE_S = 5.0  # per kind of problem
 LOSS_HINT = ("large images over Fast DDS's built-in transports lose fragments under best-effort QoS: publish "
              "reliable (input_reliability auto follows) or give the publisher config/fastdds_shm.xml too "
              "(FASTRTPS_DEFAULT_PROFILES_FILE; README, 'DDS on one machine')")
+
+
+@dataclasses.dataclass
+class _Frame:
+    """One synchronised set between the node's pipeline stages."""
+
+    header: Any
+    left: Any
+    camera: Any
+    det: Any
+    t0: float                      # perf_counter when stage 1 took the set
+    work: Any = None               # the detector's FrameWork (detectors with stages)
+    objects: list = dataclasses.field(default_factory=list)
+    pipe_s: float = 0.0            # time in the detector's stages
+    busy_s: float = 0.0            # time in the node's stages
 
 
 def _stamp_ns(header: Any) -> int:
@@ -130,9 +149,7 @@ class StereoCenterNetCore:
         bad = [r for r in (validate(k, v) for k, v in self.p.items()) if r]
         if bad:
             raise ValueError("; ".join(bad))
-        self._lock = threading.Condition()
-        self._pending: SyncedSet | None = None
-        self._worker: threading.Thread | None = None
+        self.runner: StagedRunner | None = None
         self._running = False
         self.subs: list = []
         self.pubs: dict[str, Any] = {}
@@ -153,7 +170,7 @@ class StereoCenterNetCore:
         self.proc_ms: collections.deque[float] = collections.deque(maxlen=200)
         self.pipe_ms: collections.deque[float] = collections.deque(maxlen=200)
         self.bad: collections.Counter[str] = collections.Counter()
-        self.worker_dropped = 0
+        self._dropped_before = 0            # drops of runners of earlier activations
         self.frames_out = 0
         self.last_error = ""
         self.input_plan = None              # the camera normalisation of the last frame (InputPlan)
@@ -288,8 +305,13 @@ class StereoCenterNetCore:
         self.pubs["label_info"].publish(label_info(list(self.detector.class_names), self.p["score_threshold"], hdr))
         self._diag_timer = n.create_timer(self.p["diagnostics_period"], self._publish_diagnostics)
         self._running = True
-        self._worker = threading.Thread(target=self._work, name="stereo_centernet_worker", daemon=True)
-        self._worker.start()
+        if self.p["pipelined"]:
+            stages = (self._stage_prepare, self._stage_infer, self._stage_finish)
+            names: tuple[str, ...] = ("prepare", "network", "finish")
+        else:
+            stages, names = (self._stage_all,), ("worker",)
+        self.runner = StagedRunner(stages, names, on_error=self._stage_error, thread_prefix="stereo_centernet")
+        self.runner.start()
 
     def _subscribe(self, slot: str, reliable: bool) -> None:
         """(Re)create the subscription of one input slot with the given reliability."""
@@ -358,13 +380,10 @@ class StereoCenterNetCore:
                          f"simulation reset), {self.sync.stats.time_jumps} so far")
 
     def stop(self) -> None:
-        with self._lock:
-            self._running = False
-            self._pending = None
-            self._lock.notify_all()
-        if self._worker is not None:
-            self._worker.join(timeout=30.0)
-            self._worker = None
+        self._running = False
+        if self.runner is not None:
+            self.runner.stop(timeout=30.0)
+            self.runner = None
         n = self.node
         for s in self.subs:
             n.destroy_subscription(s)
@@ -411,29 +430,30 @@ class StereoCenterNetCore:
         if self.sync.stats.time_jumps != self._jumps_logged:
             self._time_jump(f"{self.topics[slot][0]} stamp {stamp / 1e9:.3f} s is older than the newest by more "
                             f"than the sync window", stamp)
+        runner = self.runner
         for s in sets:
-            with self._lock:
-                if self._pending is not None:
-                    self.worker_dropped += 1  # superseded before the worker got to it
-                self._pending = s
-                self._lock.notify()
+            if runner is not None:
+                runner.submit(s)  # newest wins: a waiting set is replaced and counted as dropped
 
-    # ---- worker -----------------------------------------------------------------------
-    def _work(self) -> None:
-        while True:
-            with self._lock:
-                while self._running and self._pending is None:
-                    self._lock.wait(timeout=0.5)
-                if not self._running:
-                    return
-                s, self._pending = self._pending, None
-            try:
-                self.process(s)
-            except Exception as exc:  # never let one frame kill the worker
-                self._bad_input("pipeline_exception", f"{type(exc).__name__}: {exc}")
-                self.log.debug(traceback.format_exc())
+    # ---- frame pipeline (sc_ros.pipeline.staged) ---------------------------------------
+    @property
+    def worker_dropped(self) -> int:
+        """Synchronised sets replaced by a newer one before processing started."""
+        r = self.runner
+        return self._dropped_before + (r.dropped if r is not None else 0)
 
-    def process(self, s: SyncedSet) -> None:
+    def _stage_error(self, stage: str, exc: BaseException) -> None:
+        self._bad_input("pipeline_exception", f"{type(exc).__name__} in {stage}: {exc}")
+        self.log.debug("".join(traceback.format_exception(exc)))
+
+    def _stage_all(self, s: SyncedSet) -> None:
+        """``pipelined: false``: the three stages in turn on one worker."""
+        f = self._stage_prepare(s)
+        if f is not None:
+            self._stage_finish(self._stage_infer(f))
+
+    def _stage_prepare(self, s: SyncedSet) -> _Frame | None:
+        """Stage 1: checks, image conversion, the detector's camera normalisation."""
         t0 = time.perf_counter()
         li_img, ri_img = s.msgs["left_image"], s.msgs["right_image"]
         li, ri = s.msgs["left_info"], s.msgs["right_info"]
@@ -441,34 +461,61 @@ class StereoCenterNetCore:
             if img.header.frame_id and info.header.frame_id and img.header.frame_id != info.header.frame_id:
                 self._bad_input("frame_id_mismatch", f"{side} image frame_id {img.header.frame_id!r} != "
                                                      f"{side} camera_info frame_id {info.header.frame_id!r}")
-                return
+                return None
         try:
             left, right = _to_rgb(li_img), _to_rgb(ri_img)
         except AdapterError as exc:
             self._bad_input("image", str(exc))
-            return
+            return None
         if left.shape != right.shape:
             self._bad_input("size_mismatch", f"left image {left.shape[1]}x{left.shape[0]} != right "
                                              f"{right.shape[1]}x{right.shape[0]}")
-            return
+            return None
         try:
             camera = self._cameras.get(li, ri)
         except AdapterError as exc:
             self._bad_input("camera_info", str(exc))
-            return
+            return None
         if camera.size != (left.shape[1], left.shape[0]):
             self._bad_input("size_mismatch", f"camera_info size {camera.width}x{camera.height} != image "
                                              f"{left.shape[1]}x{left.shape[0]}")
-            return
+            return None
         det = self.detector
         if det is None:
-            return
+            return None
+        f = _Frame(li_img.header, left, camera, det, t0)
         t1 = time.perf_counter()
-        objects = det.detect(left, right, camera)
-        t2 = time.perf_counter()
-        self._note_input_plan(getattr(det, "last_input", None), camera)
-        objects = keep(objects, self.classes, self.max_depth)
-        header = li_img.header
+        if hasattr(det, "prepare"):
+            f.work = det.prepare([left], [right], [camera])
+        else:  # a detector with only detect(): all of it runs here
+            f.objects = det.detect(left, right, camera)
+        f.pipe_s += time.perf_counter() - t1
+        f.busy_s += time.perf_counter() - t0
+        return f
+
+    def _stage_infer(self, f: _Frame) -> _Frame:
+        """Stage 2: the network and the decode (the backend releases the GIL)."""
+        t = time.perf_counter()
+        if f.work is not None:
+            f.det.infer(f.work)
+        dt = time.perf_counter() - t
+        f.pipe_s += dt
+        f.busy_s += dt
+        return f
+
+    def _stage_finish(self, f: _Frame) -> None:
+        """Stage 3: geometry, filtering, tracking and publishing (frames arrive in order)."""
+        t = time.perf_counter()
+        det, camera, header = f.det, f.camera, f.header
+        if f.work is not None:
+            det.finish(f.work)
+            f.objects = f.work.results[0]
+            timing, plan = f.work.timing, f.work.input_plan
+        else:
+            timing, plan = getattr(det, "last_timing", None) or {}, getattr(det, "last_input", None)
+        f.pipe_s += time.perf_counter() - t
+        self._note_input_plan(plan, camera)
+        objects = keep(f.objects, self.classes, self.max_depth)
         ids = marks = None
         if self.p["tracking"]:
             ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]))
@@ -479,27 +526,32 @@ class StereoCenterNetCore:
         if self.p["publish_debug_image"] and self.pubs["debug"].get_subscription_count() > 0:
             from sc_ros.node.debug_view import render_debug_image
 
-            self.pubs["debug"].publish(array_to_image(render_debug_image(left, objects, camera), "rgb8", header))
+            self.pubs["debug"].publish(array_to_image(render_debug_image(f.left, objects, camera), "rgb8", header))
         self.frames_out += 1
         self.out_rate.tick(time.monotonic())
-        self.pipe_ms.append((t2 - t1) * 1e3)
-        self.proc_ms.append((time.perf_counter() - t0) * 1e3)
-        self._publish_timing(header, det, t0, t1, t2)
+        f.busy_s += time.perf_counter() - t
+        self.pipe_ms.append(f.pipe_s * 1e3)
+        self.proc_ms.append(f.busy_s * 1e3)
+        self._publish_timing(f, timing)
 
-    def _publish_timing(self, header, det, t0: float, t1: float, t2: float) -> None:
+    def _publish_timing(self, f: _Frame, timing: dict) -> None:
         """``~/timing``: this frame's own times (ms), header = the frame's left image header, so a
-        client pairs each output with its frame by stamp. ``pipeline_ms``: ``detect``;
-        ``processing_ms``: from taking the set off the queue to here (conversion, detect, publish);
+        client pairs each output with its frame by stamp. ``pipeline_ms``: the detector's stages
+        for this frame; ``processing_ms``: this frame's work in the node's stages (conversion,
+        detector, publishing), waits between the pipeline's threads excluded; ``latency_ms``:
+        from the set's start of processing to its publication, waits included;
         ``<stage>_ms``: the detector's stages (``StereoDetector.last_timing``)."""
-        values = {"pipeline_ms": (t2 - t1) * 1e3, "processing_ms": (time.perf_counter() - t0) * 1e3}
-        for k, v in (getattr(det, "last_timing", None) or {}).items():
-            if k != "objects":
+        values = {"pipeline_ms": f.pipe_s * 1e3, "processing_ms": f.busy_s * 1e3,
+                  "latency_ms": (time.perf_counter() - f.t0) * 1e3}
+        for k, v in timing.items():
+            if k != "objects" and not k.startswith(("dropped_", "align_edge")):
                 values[f"{k}_ms"] = v
         kv = [KeyValue(key=k, value=f"{v:.3f}") for k, v in values.items()]
-        kv.append(KeyValue(key="backend", value=str(getattr(getattr(det, "predictor", None), "name", "?"))))
+        kv.append(KeyValue(key="backend", value=str(getattr(getattr(f.det, "predictor", None), "name", "?"))))
+        kv.append(KeyValue(key="pipelined", value="true" if self.p["pipelined"] else "false"))
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"{self.node.get_fully_qualified_name()}: frame timing",
                               hardware_id=self.p["device"], values=kv)
-        self.pubs["timing"].publish(DiagnosticArray(header=header, status=[st]))
+        self.pubs["timing"].publish(DiagnosticArray(header=f.header, status=[st]))
 
     # ---- diagnostics ------------------------------------------------------------------
     def _check_camera_info(self, now: float) -> None:

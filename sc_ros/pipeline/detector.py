@@ -91,6 +91,27 @@ class Preprocessed:
     plan: InputPlan | None = None
 
 
+@dataclasses.dataclass
+class FrameWork:
+    """One batch of stereo pairs between the detector's stages (:meth:`StereoDetector.prepare`,
+    ``infer``, ``finish``): the camera images, their network inputs, the decoded detections and
+    the frame's own stage times (ms, ``StereoDetector.last_timing``'s keys)."""
+
+    lefts: list
+    rights: list
+    cameras: list
+    pre: list[Preprocessed]
+    tensors: tuple | None
+    dets: list | None = None
+    results: list | None = None
+    timing: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def input_plan(self) -> InputPlan | None:
+        """The first pair's camera normalisation (None with a fixed input size)."""
+        return self.pre[0].plan if self.pre else None
+
+
 def fit_to_input(img: np.ndarray, width: int, height: int,
                  content: tuple[int, int] | None = None) -> tuple[np.ndarray, tuple[float, float]]:
     """Scale down (never up) to fit ``content`` (width, height; default the input size), then
@@ -188,36 +209,68 @@ class StereoDetector:
 
     def detect_batch(self, lefts, rights, cameras) -> list[list[Object3D]]:
         """Several stereo pairs in one network forward (each pair may have its own size/camera)."""
+        work = self.finish(self.infer(self.prepare(lefts, rights, cameras)))
+        self.last_timing = work.timing
+        return work.results
+
+    # ---- the three stages, for callers that run them on separate threads (a pipelined node):
+    # prepare (numpy/OpenCV), infer (the backend; torch, OpenVINO and onnxruntime release the
+    # GIL while they compute), finish (the geometry). Each touches only its FrameWork, so frame
+    # n+1 may be in prepare while frame n is in infer and frame n-1 in finish; ``set_options``
+    # between them takes effect at the next stage that reads the option.
+    def prepare(self, lefts, rights, cameras) -> FrameWork:
+        """Stage 1: check the pairs, camera-normalise them, build the input tensors."""
         t0 = time.perf_counter()
         pre = []
         for left, right, cam in zip(lefts, rights, cameras):
             _check_pair(left, right, cam)
             pre.append(self.preprocess(left, right, cam))
         pre = _common_size(pre)
+        tensors = (self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre]))
+        work = FrameWork(list(lefts), list(rights), list(cameras), pre, tensors)
+        work.timing["preprocess"] = (time.perf_counter() - t0) * 1e3
+        return work
+
+    def infer(self, work: FrameWork) -> FrameWork:
+        """Stage 2: the network forward on the backend and the decode of its head maps."""
         t1 = time.perf_counter()
-        out = self.predictor.forward(*(self._tensor([p.left for p in pre]), self._tensor([p.right for p in pre])))
-        _mask_padding(out, pre)
+        out = self.predictor.forward(*work.tensors)
+        work.tensors = None  # the input is no longer needed; do not hold it across the queue
+        _mask_padding(out, work.pre)
         t2 = time.perf_counter()
-        dets = self._decode(out)
+        work.dets = self._decode(out)
         t3 = time.perf_counter()
-        results, timing = [], {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0,
-                               "invalid_measurements": 0, "invalid_solves": 0, "align_edge": 0}
-        for d, p, left, right, cam in zip(dets, pre, lefts, rights, cameras):
+        work.timing["network"] = (t2 - t1) * 1e3
+        work.timing["decode"] = (t3 - t2) * 1e3
+        return work
+
+    def finish(self, work: FrameWork) -> FrameWork:
+        """Stage 3: refiner, keypoints, solve, screening and alignment at native resolution;
+        fills ``work.results`` (one list of objects per pair) and ``work.timing``."""
+        t2 = time.perf_counter()
+        timing = {"dims_refiner": 0.0, "solve": 0.0, "screening": 0.0, "alignment": 0.0,
+                  "invalid_measurements": 0, "invalid_solves": 0, "align_edge": 0}
+        results = []
+        for d, p, left, right, cam in zip(work.dets, work.pre, work.lefts, work.rights, work.cameras):
             results.append(self._geometry(d, p.scale, left, right, cam, timing))
         t4 = time.perf_counter()
-        self.last_timing = {
-            "preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "decode": (t3 - t2) * 1e3,
+        geometry_ms = (t4 - t2) * 1e3
+        tm = work.timing
+        tm.update({
             "dims_refiner": timing["dims_refiner"] * 1e3, "keypoints_solve": timing["solve"] * 1e3,
             "screening": timing["screening"] * 1e3, "alignment": timing["alignment"] * 1e3,
-            "postprocess": (t4 - t2) * 1e3, "total": (t4 - t0) * 1e3,
+            "postprocess": tm["decode"] + geometry_ms,
+            # the frame's own processing: the sum of its stages (waits between threads excluded)
+            "total": tm["preprocess"] + tm["network"] + tm["decode"] + geometry_ms,
             "objects": float(sum(len(r) for r in results)),
             # counts: objects dropped for invalid boxes / an invalid solve (residual gate, no
             # depth), and aligned objects left unrefined on an alignment-window edge
             "dropped_invalid_measurements": float(timing["invalid_measurements"]),
             "dropped_invalid_solves": float(timing["invalid_solves"]),
             "align_edge_unrefined": float(timing["align_edge"]),
-        }
-        return results
+        })
+        work.results = results
+        return work
 
     def network_detections(self, left: np.ndarray, right: np.ndarray, camera: StereoCamera):
         """The decoded network output of one pair before any geometry: ``(d, box_left,
