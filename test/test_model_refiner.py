@@ -1,6 +1,8 @@
 """The refiner (sc_ros.model.refiner) and its crops (sc_ros.data.crops): encode/decode, mirror,
 training CLI and the detector stage."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -213,6 +215,22 @@ def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tm
     assert "dims_refiner" in det.last_timing
     with pytest.raises(ValueError, match="dims_refiner must be"):
         det.set_options(dims_refiner="yes")
+    # trained on the model's classes; applied to no class it was not trained on
+    assert ref.cfg.classes == tuple(det.class_names)
+    det.set_options(dims_refiner=True)
+    det.refiner.cfg = dataclasses.replace(det.refiner.cfg, classes=("Pedestrian",))  # not the model's Car
+    other = det.detect(s.left, s.right, s.camera)
+    assert [o.dims.tolist() for o in other] == [o.dims.tolist() for o in off]
+    assert [o.box_left.tolist() for o in other] == [o.box_left.tolist() for o in off]
+
+
+def test_refiner_classes_round_trip_and_default_to_car():
+    """Refiners stored before ``classes`` existed were trained on the Car-only model."""
+    assert R.RefinerConfig.from_dict({"apply": ["h"]}).classes == ("Car",)
+    cfg = R.RefinerConfig(classes=("Car", "Cyclist"))
+    assert R.RefinerConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="classes"):
+        R.RefinerConfig.from_dict({"classes": []})
 
 
 def test_train_refiner_cli_reports_bad_input(tiny_folder, tmp_path, capsys):

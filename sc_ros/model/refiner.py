@@ -51,9 +51,13 @@ class RefinerConfig:
     apply: tuple[str, ...] = ("h",)   # dims the detector replaces with the refined ones
     width: int = 32                   # channels of the first stage (x1, x1.5, x2, x3)
     boxes: bool = False               # also predict (and apply) box-edge corrections
+    # classes it was trained on and is applied to: a refiner that saw only cars would pull a
+    # pedestrian's dims and edges toward a car's. Refiners stored before the field existed were
+    # all trained on the Car-only model, hence the default.
+    classes: tuple[str, ...] = ("Car",)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "apply": list(self.apply)}
+        return {**asdict(self), "apply": list(self.apply), "classes": list(self.classes)}
 
     @classmethod
     def from_dict(cls, d: dict) -> RefinerConfig:
@@ -61,7 +65,10 @@ class RefinerConfig:
         bad = [a for a in apply if a not in DIM_NAMES]
         if bad:
             raise ValueError(f"refiner apply: unknown dimension(s) {bad} (choose from {DIM_NAMES})")
-        return cls(apply=apply, width=int(d.get("width", 32)), boxes=bool(d.get("boxes", False)))
+        classes = tuple(str(c) for c in d.get("classes", ("Car",)))
+        if not classes:
+            raise ValueError("refiner classes: empty (name the classes it was trained on)")
+        return cls(apply=apply, width=int(d.get("width", 32)), boxes=bool(d.get("boxes", False)), classes=classes)
 
     @property
     def n_out(self) -> int:

@@ -318,9 +318,14 @@ class StereoDetector:
         if self.refiner is not None and self.options["dims_refiner"]:
             from sc_ros.model.refiner import refine
 
-            dims, bl, br = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl, br, d.alpha, d.dims,
-                                  run=self._refiner_run)
-            bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
+            # only the classes the refiner was trained on (RefinerConfig.classes)
+            names = self.cfg.class_names
+            on = np.array([names[int(c)] in self.refiner.cfg.classes for c in d.class_ids], bool)
+            if on.any():
+                dims, bl, br = np.array(dims, np.float64), bl.copy(), br.copy()
+                dims[on], bl[on], br[on] = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on],
+                                                  br[on], d.alpha[on], d.dims[on], run=self._refiner_run)
+                bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
         thr = float(self.options["keypoint_threshold"])

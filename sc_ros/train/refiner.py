@@ -160,9 +160,10 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     src = Path(args.checkpoint or default_model_path())
     try:
-        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()],
-                                       "boxes": args.boxes})
         det = StereoDetector(src, dims_refiner=False)
+        # trained on (and applied to) every class of the model that has examples in --data
+        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()],
+                                       "boxes": args.boxes, "classes": list(det.class_names)})
         t0 = time.perf_counter()
         data = collect(det, args.data, args.split, args.limit, args.match_iou, log)
         log(f"{len(data['crops'])} training examples from {args.data} ({time.perf_counter() - t0:.0f} s)")
