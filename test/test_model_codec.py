@@ -38,6 +38,7 @@ def make_scene(width=W, height=H):
         ("Car", 1.4, 1.7, 4.2, 4.0, 1.6, 22.0, -2.0),
         ("Pedestrian", 1.75, 0.6, 0.8, 0.5, 1.7, 9.0, 1.2),
         ("Car", 1.6, 1.6, 3.6, 9.0, 1.7, 35.0, 2.9),
+        ("Cyclist", 1.7, 0.6, 1.8, -3.0, 1.7, 28.0, 1.6),
         ("DontCare", 1.0, 1.0, 1.0, 0.0, 1.7, 30.0, 0.0),
     ]
     return SimpleNamespace(camera=cam, labels=make_labels(cam, objects))
@@ -62,6 +63,7 @@ def match(gt, det):
 
 CONFIGS = [
     dict(class_names=("Car", "Pedestrian")),
+    dict(class_names=("Car", "Pedestrian", "Cyclist")),  # the shipped model's three classes
     dict(class_names=("Car", "Pedestrian"), kernel="radius"),
     dict(class_names=("Car", "Pedestrian"), keypoints="one"),
     dict(class_names=("Car", "Pedestrian"), keypoints="none"),
@@ -73,11 +75,13 @@ CONFIGS = [
                          or "default")
 def test_roundtrip_every_head(kw):
     cfg = ModelConfig(input_width=W, input_height=H, **kw)
-    gt, t, det = roundtrip(cfg, make_scene())
-    assert len(gt) == 4  # DontCare skipped
-    assert len(det) == 4
+    scene = make_scene()
+    gt, t, det = roundtrip(cfg, scene)
+    n = sum(lab.type in cfg.class_names for lab in scene.labels)  # DontCare, other classes skipped
+    assert len(gt) == n == 4 + ("Cyclist" in cfg.class_names)
+    assert len(det) == n
     m = match(gt, det)
-    assert sorted(m) == [0, 1, 2, 3]
+    assert sorted(m) == list(range(n))
     tol = 2e-3  # float32 targets at cell scale, times R = 4
     # centre heatmap + offset + size -> left box, class
     np.testing.assert_allclose(det.box_left, gt.box_left[m], atol=tol)
@@ -92,10 +96,10 @@ def test_roundtrip_every_head(kw):
     np.testing.assert_allclose(da, 0, atol=1e-5)
     if cfg.keypoints == "four":
         np.testing.assert_allclose(det.vertices, gt.vertices[m], atol=tol)
-        assert det.vertices.shape == (4, 4, 2)
+        assert det.vertices.shape == (n, 4, 2)
     elif cfg.keypoints == "one":
         pick = perspective_vertex_index(gt.alpha[m])
-        np.testing.assert_allclose(det.vertices[:, 0], gt.vertices[m][np.arange(4), pick], atol=tol)
+        np.testing.assert_allclose(det.vertices[:, 0], gt.vertices[m][np.arange(n), pick], atol=tol)
     else:
         np.testing.assert_allclose(det.depth, gt.depth[m], rtol=1e-4)
         assert det.vertices.shape == (4, 0, 2)
