@@ -10,6 +10,9 @@ fp32 where the CPU has no bf16 units, detail ``precision``):
 - ``engine.<backend>.r18_fraction_of_matmul_ceiling``: the network's conv FLOP rate at 1280x384
   over a 4096x4096 torch matmul's in the same precision, the matmul timed interleaved with the
   network (matmul, network, matmul, network, ...);
+- ``engine.<backend>.dla34_ms_1280x384``: DLA-34 + the project's modulated deformable
+  convolution (random weights, B = 1), one warm-up and ``DLA_REPEATS`` interleaved repeats
+  (torch's eager DCN takes minutes a pair on 2 AVX2 cores; ``SC_BENCH_QUICK=1`` skips it);
 - ``pipeline.<backend>.frames_per_s``: the shipped model end to end (``StereoDetector.detect``,
   default settings, its default 640x192 input) on KITTI-size synthetic frames (1242x375);
   ``pipeline.<backend>.network_ms`` its network stage;
@@ -114,6 +117,23 @@ def network_records(names: list[str], quick: bool) -> list[dict]:
     return recs
 
 
+DLA_REPEATS = 2
+
+
+def dla34_records(names: list[str]) -> list[dict]:
+    torch.manual_seed(0)
+    w, h = 1280, 384
+    cfg = ModelConfig(backbone="dla34", input_width=w, input_height=h)
+    model = StereoCenterNet(cfg).eval()
+    preds = {b: Predictor(model, cfg, precision="auto", backend=b, log=lambda m: print(m)) for b in names}
+    left, right = torch.rand(1, 3, h, w) * 255, torch.rand(1, 3, h, w) * 255
+    med = interleaved({b: (lambda p=p: p.forward(left, right)) for b, p in preds.items()}, repeats=DLA_REPEATS)
+    return [record(f"engine.{b}.dla34_ms_{w}x{h}", med[b] * 1e3, "ms", goal=1000, precision=p.name,
+                   threads=THREADS, repeats=DLA_REPEATS, speedup_vs_torch=med["torch"] / med[b],
+                   baseline=f"engine.torch.dla34_ms_{w}x{h}" if b != "torch" else None)
+            for b, p in preds.items()]
+
+
 def pipeline_records(names: list[str], quick: bool) -> list[dict]:
     from sc_ros.data.synth import SynthStereoSource
     from sc_ros.pipeline.detector import StereoDetector
@@ -165,6 +185,8 @@ def main() -> None:
     names = backends()
     with tempfile.TemporaryDirectory() as cache, engine_cache(cache):  # random-weight conversions: not in ~/.cache
         recs = network_records(names, quick)
+        if not quick:
+            recs += dla34_records(names)
     recs += pipeline_records(names, quick)
     write_results("engine", recs)
 
