@@ -7,7 +7,12 @@ receipt of the Detection3DArray. Overhead = end-to-end latency - the pipeline's 
 median taken over other frames is not a measurement: it gave -63.9 ms once). The pipeline
 interval lies inside the client's publish-to-receipt interval, so each difference is >= 0 by
 construction (``overhead_ms_min`` checks it). Medians and p95 over the run; real DDS on
-localhost with the SHM profile; the node's default backend (``auto``).
+localhost with the SHM profile; the node's default backend (``auto``), pipelined (default).
+
+Frames: rendered KITTI-size scenes (1242x375, cars in view, so the geometry and the tracker have
+objects), a new stamp each. Tracking is switched on and off by parameter on alternate frames
+(A B A B; a parameter set between frames, not timed): ``node.tracking_added_ms_median`` is the
+median overhead of the tracked frames minus that of the untracked ones (issue 21: <= 2 ms).
 """
 
 from __future__ import annotations
@@ -22,12 +27,34 @@ from bench.common import bench_checkpoint, record, write_results
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 
-FRAMES = 15
+FRAMES = 16
+
+
+def _frames(n: int) -> list[dict]:
+    from std_msgs.msg import Header
+
+    from msg_adapters.camera_info import camera_infos_from_stereo
+    from msg_adapters.image import array_to_image
+    from sc_ros.data.synth import SynthStereoSource
+
+    src = SynthStereoSource(seed=123, n_frames=4)
+    scenes = [src[i] for i in range(4)]
+    out = []
+    for i in range(n):
+        s = scenes[i % len(scenes)]
+        h = Header(frame_id="cam_left")
+        h.stamp.sec, h.stamp.nanosec = 10_000 + i, 0
+        hr = Header(frame_id="cam_right", stamp=h.stamp)
+        li, ri = camera_infos_from_stereo(s.camera, h, hr)
+        out.append({"left_info": li, "right_info": ri, "left_image": array_to_image(s.left, "rgb8", h),
+                    "right_image": array_to_image(s.right, "rgb8", hr)})
+    return out
 
 
 def main() -> None:
-    from node_harness import Client, NodeProcess, node_env, stereo_frame
+    from node_harness import Client, NodeProcess, node_env
 
+    frames = _frames(FRAMES + 2)
     with tempfile.TemporaryDirectory() as tmp:
         ckpt, trained = bench_checkpoint(tmp)
         params = dict(model_path=str(ckpt), input_width=1280, input_height=384, diagnostics_period=0.5)
@@ -46,25 +73,27 @@ def main() -> None:
                 kv.key: kv.value for kv in m.status[0].values}
 
         client.node.create_subscription(DiagnosticArray, "stereo_centernet/timing", on_timing, 50)
+        rows = []  # (tracking, e2e ms, pipeline ms, objects)
+        backend = "?"
         try:
             assert client.wait_connected(300), node.output()  # a cold engine conversion comes first
-            e2e, pipe = [], []
-            for i in range(FRAMES + 2):
-                f = stereo_frame(10_000 + i, 1280, 384)
+            for i, f in enumerate(frames):
+                tracking = i % 2 == 0
+                client.set_params("stereo_centernet", tracking=tracking)
                 n = len(client.det3d)
                 for slot in ("left_info", "right_info", "left_image"):
                     client.pub[slot].publish(f[slot])
                 t_pub = time.time_ns()
                 client.pub["right_image"].publish(f["right_image"])
-                if not client.spin_until(lambda n=n: len(client.det3d) > n, 30):
+                if not client.spin_until(lambda n=n: len(client.det3d) > n, 60):
                     raise RuntimeError("no detections from the node: " + node.output()[-2000:])
                 h = f["left_image"].header
                 stamp = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
                 if not client.spin_until(lambda s=stamp: s in timing, 10):
                     raise RuntimeError(f"no ~/timing for frame {stamp}: " + node.output()[-2000:])
                 if i >= 2:  # the first frames warm up the model
-                    e2e.append((client.det3d_times[-1] - t_pub) / 1e6)
-                    pipe.append(float(timing[stamp]["pipeline_ms"]))
+                    rows.append((tracking, (client.det3d_times[-1] - t_pub) / 1e6, float(timing[stamp]["pipeline_ms"]),
+                                 len(client.det3d[-1].detections)))
                     backend = timing[stamp].get("backend", "?")
                 client.spin(0.2)
             client.spin(1.0)
@@ -72,16 +101,26 @@ def main() -> None:
         finally:
             client.close()
             node.stop()
-    over = sorted(x - p for x, p in zip(e2e, pipe))  # paired per frame
+    over = sorted(e - p for _, e, p, _ in rows)  # paired per frame
+    on = [e - p for t, e, p, _ in rows if t]
+    off = [e - p for t, e, p, _ in rows if not t]
     med = statistics.median(over)
     p95 = over[int(0.95 * (len(over) - 1))]
-    detail = dict(frames=len(e2e), e2e_ms_median=statistics.median(e2e), pipeline_ms_median=statistics.median(pipe),
+    detail = dict(frames=len(rows), e2e_ms_median=statistics.median(r[1] for r in rows),
+                  pipeline_ms_median=statistics.median(r[2] for r in rows),
+                  objects_per_frame=statistics.median(r[3] for r in rows),
                   diag_pipeline_ms_median=float(diag.get("pipeline_ms_median", "nan")), backend=backend,
                   trained_model=trained, size="1280x384", paired="per frame, by stamp (~/timing)")
     write_results("node", [
         record("node.overhead_ms_median", med, "ms", 5.0, "lower", None, **detail),
         record("node.overhead_ms_p95", p95, "ms", 15.0, "lower", None, **detail),
         record("node.overhead_ms_min", over[0], "ms", None, "lower", None, **detail),
+        record("node.tracking_on.overhead_ms_median", statistics.median(on), "ms", None, "lower", None,
+               frames=len(on)),
+        record("node.tracking_off.overhead_ms_median", statistics.median(off), "ms", None, "lower", None,
+               frames=len(off)),
+        record("node.tracking_added_ms_median", statistics.median(on) - statistics.median(off), "ms", 2.0, "lower",
+               "node.tracking_off.overhead_ms_median", note="tracked minus untracked frames, alternating"),
     ])
 
 
