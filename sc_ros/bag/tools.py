@@ -50,6 +50,7 @@ from sc_ros.bag.topics import (
     PRESETS,
 )
 from sc_ros.model.engines import BACKENDS
+from sc_ros.pipeline.staged import StagedRunner
 from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
 
@@ -363,6 +364,9 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     (nav_msgs/Odometry) when the bag has it (the latest at or before each image, at most 0.2 s
     old; without one the tracker works in the camera frame).
 
+    The detector's stages overlap on threads as in the node (``prepare`` / ``infer`` / ``finish``,
+    :mod:`sc_ros.pipeline.staged`), every frame in order and none dropped.
+
     Returns a summary dict: frames, seconds, frames_per_s, pipeline_s, detections, bad_frames,
     skipped (damage report), recovered, interrupted, out, pairing (:func:`pairing_report`),
     max_depth, classes (and tracks, odometry with a tracker).
@@ -393,11 +397,73 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     syncs: list = []
     producer = threading.Thread(target=_prepare_frames, name="bag_reader", daemon=True,
                                 args=(reader, settings, store, (copy_inputs, copy_other), items, stop, stamps, syncs))
+    staged = hasattr(detector, "prepare")  # StereoDetector: its three stages overlap (pipeline.staged)
+
+    # The reader thread decodes; then three stages on their own threads, as in the node:
+    # prepare (camera normalisation) -> network -> geometry + writing. Every item (raw copies
+    # too) passes every stage in order, so the output is written in the input's order by one
+    # thread; submits wait for a free slot, so no frame is dropped.
+    def stage_prepare(item):
+        if item[0] == "frame":
+            t = time.perf_counter()
+            work = detector.prepare([item[2]], [item[3]], [item[4]]) if staged else None
+            return (*item, work, time.perf_counter() - t)
+        return item
+
+    def stage_network(item):
+        if item[0] == "frame" and item[5] is not None:
+            t = time.perf_counter()
+            detector.infer(item[5])
+            return (*item[:6], item[6] + time.perf_counter() - t)
+        return item
+
+    def stage_write(item):
+        kind = item[0]
+        if kind == "raw":
+            raw = item[1]
+            ti = reader.topics[raw.topic]
+            writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01, ti.qos)
+            return None
+        st = item[1]
+        if kind == "bad":
+            summary["bad_frames"] += 1
+            reader.report.skipped.append(f"frame @ {st.stamp}: {item[2]}")
+            return None
+        left, right, camera, work, spent = item[2:]
+        li, t_log = st.msgs["left_image"]
+        tp = time.perf_counter()
+        found = detector.finish(work).results[0] if work is not None else detector.detect(left, right, camera)
+        objects = keep(found, classes, max_depth)
+        summary["pipeline_s"] += spent + time.perf_counter() - tp
+        header = li.header
+        ids = tracks = None
+        if tracker is not None:
+            summary["odometry"] = summary.get("odometry", 0) + (tracker.pose_at(st.stamp) is not None)
+            ids, tracks, state = tracker.step(objects, st.stamp)
+            summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
+            writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
+                         to_track_markers(state, header, 0.0, f))
+        writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
+                     to_detection3d_array(objects, header, f, ids))
+        writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
+                     to_marker_array(objects, header, 0.0, f, tracks=tracks))
+        writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
+                     to_detection2d_array(objects, header, f))
+        summary["frames"] += 1
+        summary["detections"] += len(objects)
+        bar.update(1)
+        bar.set_postfix(fps=f"{summary['frames'] / (time.perf_counter() - t0):.2f}")
+        return None
+
+    failures: list[BaseException] = []
+    runner = StagedRunner([stage_prepare, stage_network, stage_write], ["prepare", "network", "write"],
+                          on_error=lambda _stage, exc: failures.append(exc), thread_prefix="bag_process")
     t0 = time.perf_counter()
     try:
         with _StopFlag() as flag:
             producer.start()
-            while True:
+            runner.start()
+            while not failures:
                 if flag.stop:
                     summary["interrupted"] = True
                     break
@@ -405,45 +471,21 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
                     item = items.get(timeout=0.1)
                 except queue.Empty:
                     continue
-                kind = item[0]
-                if kind == "end":
+                if item[0] == "end":
                     break
-                if kind == "error":
+                if item[0] == "error":
                     raise item[1]
-                if kind == "raw":
-                    raw = item[1]
-                    ti = reader.topics[raw.topic]
-                    writer.write_raw(raw.topic, raw.msgtype, raw.log_time, raw.data, ti.msgdef, ti.rihs01, ti.qos)
-                    continue
-                st = item[1]
-                if kind == "bad":
-                    summary["bad_frames"] += 1
-                    reader.report.skipped.append(f"frame @ {st.stamp}: {item[2]}")
-                    continue
-                left, right, camera = item[2:]
-                li, t_log = st.msgs["left_image"]
-                tp = time.perf_counter()
-                objects = keep(detector.detect(left, right, camera), classes, max_depth)
-                summary["pipeline_s"] += time.perf_counter() - tp
-                header = li.header
-                ids = tracks = None
-                if tracker is not None:
-                    summary["odometry"] = summary.get("odometry", 0) + (tracker.pose_at(st.stamp) is not None)
-                    ids, tracks, state = tracker.step(objects, st.stamp)
-                    summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
-                    writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
-                                 to_track_markers(state, header, 0.0, f))
-                writer.write(OUT_DET3D, "vision_msgs/msg/Detection3DArray", t_log,
-                             to_detection3d_array(objects, header, f, ids))
-                writer.write(OUT_MARKERS, "visualization_msgs/msg/MarkerArray", t_log,
-                             to_marker_array(objects, header, 0.0, f, tracks=tracks))
-                writer.write(OUT_DET2D, "vision_msgs/msg/Detection2DArray", t_log,
-                             to_detection2d_array(objects, header, f))
-                summary["frames"] += 1
-                summary["detections"] += len(objects)
-                bar.update(1)
-                bar.set_postfix(fps=f"{summary['frames'] / (time.perf_counter() - t0):.2f}")
+                while not runner.submit(item, block=True, timeout=0.1):
+                    if failures or flag.stop:
+                        break
+            while not runner.drain(timeout=0.1):  # what is in flight is finished and written
+                if failures:
+                    break
+            runner.stop()
+            if failures:
+                raise failures[0]
     except BaseException:
+        runner.stop()
         stop.set()
         producer.join(timeout=10)
         bar.close()
