@@ -2,12 +2,13 @@
 # Issue 21 tracking figures (README "Tracking"): drives of seed 2121 (no tuning used it), the
 # first FRAMES frames of sequences SEQS, the shipped model; tracker with odometry, in the camera
 # frame, and the detector's fresh ids. Usage: bench/track_goals.sh [FRAMES] [SEQS] [OUT]
-# (defaults 40, 0000..0006, out/track_goals). Detection is the slow part (~0.5-7 s a frame).
+# (defaults 40, 0000..0006, out/track_goals); SC = the sc-ros command (default .venv/bin/sc-ros).
+# Detection is the slow part (~0.5-7 s a frame).
 set -e
 FRAMES=${1:-40}
 SEQS=${2:-0000,0001,0002,0003,0004,0005,0006}
 OUT=${3:-out/track_goals}
-SC=.venv/bin/sc-ros
+SC=${SC:-.venv/bin/sc-ros}   # e.g. SC="/path/.venv/bin/python -m sc_ros.cli" from a worktree
 [ -d "$OUT/seq" ] || $SC synth --out "$OUT/seq" --sequence 10 --frames 100 --seed 2121 --workers 2
 [ -f "$OUT/det/${SEQS##*,}.txt" ] || $SC detect --track --data "$OUT/seq" --split "$SEQS" --limit "$FRAMES" --out "$OUT/det"
 # ground truth cut to the frames that were detected
