@@ -74,6 +74,10 @@ class ClassParams:
     iou_weight: float = 1.0              # weight of (1 - 2D IoU with the track's last left box) in the cost
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
+    tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
+    recover_iou: float = 0.0             # 2nd-stage association: min 2D IoU with the track's last box (0 = off)
+    recover_gate_scale: float = 2.0      # ... with both gates widened by this factor
+    merge_iou: float = 0.0               # an unmatched track overlapping a matched detection this much is a duplicate (0 = off)
 
 
 DEFAULT_CLASS_PARAMS = {
@@ -109,6 +113,8 @@ class TrackerConfig:
 
 
 CLASS_PARAM_NAMES = tuple(f.name for f in fields(ClassParams))
+_F = {name: k for k, name in enumerate(CLASS_PARAM_NAMES)}     # column of each field in a parameter table
+_NO_BOX = np.zeros(4)
 
 
 @dataclass
@@ -158,6 +164,7 @@ class Tracker:
     def __init__(self, config: TrackerConfig | None = None):
         self.config = config or TrackerConfig()
         self._next_id = 1
+        self._ptab = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -174,6 +181,7 @@ class Tracker:
         self.score = np.zeros(0)
         self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
+        self._cls_idx = np.zeros(0, np.int64)    # row of each track's class in the parameter table
         self.last_stamp: float | None = None
         self._T0_inv: np.ndarray | None = None
         self._posed: bool | None = None
@@ -192,6 +200,7 @@ class Tracker:
 
     def _keep(self, m: np.ndarray) -> None:
         self.x, self.P, self.ids, self.hits = self.x[m], self.P[m], self.ids[m], self.hits[m]
+        self._cls_idx = self._cls_idx[m]
         self.misses, self.y, self.dims, self.score, self.vote = (self.misses[m], self.y[m], self.dims[m],
                                                                  self.score[m], self.vote[m])
         self.box = self.box[m]
@@ -209,18 +218,77 @@ class Tracker:
             self._T0_inv = np.linalg.inv(pose)
         return self._T0_inv @ pose
 
-    def _meas_noise(self, params: list[ClassParams], depth: np.ndarray, R2: np.ndarray) -> np.ndarray:
-        """Measurement covariances (N, 3, 3) in the tracking frame: camera x and z stds rotated
-        by the x-z block ``R2`` of the camera-to-tracking rotation."""
-        lat = np.array([p.sigma_lateral_m for p in params])
-        dep = np.array([p.sigma_depth_m + p.sigma_depth_per_m2 * d * d for p, d in zip(params, depth)])
-        yaw = np.array([p.sigma_yaw_rad for p in params])
-        C = np.zeros((len(params), 2, 2))
-        C[:, 0, 0], C[:, 1, 1] = lat ** 2, dep ** 2
-        R = np.zeros((len(params), 3, 3))
-        R[:, :2, :2] = R2[None] @ C @ R2.T[None]
-        R[:, 2, 2] = yaw ** 2
+    def _param_table(self, classes: list[str]) -> tuple[dict[str, int], np.ndarray]:
+        """(class -> row, (C, F) float table of every ``ClassParams`` field) for ``classes``;
+        cached while the config's values do not change."""
+        cfg = self.config
+        key = tuple(classes)
+        vals = tuple(tuple(getattr(cfg.params(c), f) for f in CLASS_PARAM_NAMES) for c in classes)
+        if self._ptab is None or self._ptab[0] != key or self._ptab[1] != vals:
+            self._ptab = (key, vals, {c: k for k, c in enumerate(classes)}, np.array(vals, np.float64).reshape(
+                len(classes), len(CLASS_PARAM_NAMES)))
+        return self._ptab[2], self._ptab[3]
+
+    @staticmethod
+    def _meas_noise(par: np.ndarray, loc_cam: np.ndarray, R2: np.ndarray) -> np.ndarray:
+        """Measurement covariances (N, 3, 3) in the tracking frame. In the camera's x-z plane the
+        position error is an ellipse aligned with the viewing ray (stereo: depth error along the
+        ray, ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range, ``sigma_lateral_m`` across it),
+        then rotated by the x-z block ``R2`` of the camera-to-tracking rotation. ``par``: (N, F)
+        parameter rows (``_param_table``); ``loc_cam`` (N, 3) camera-frame locations."""
+        x, z = loc_cam[:, 0], np.maximum(loc_cam[:, 2], 0.0)
+        rng = np.hypot(x, z)
+        c, s = np.where(rng > 1e-6, z / np.maximum(rng, 1e-6), 1.0), np.where(rng > 1e-6, x / np.maximum(rng, 1e-6),
+                                                                                  0.0)
+        # range std: the depth std (a function of z) scaled from depth to range along the ray
+        sd = (par[:, _F["sigma_depth_m"]] + par[:, _F["sigma_depth_per_m2"]] * z * z) / np.maximum(c, 0.2)
+        sl = par[:, _F["sigma_lateral_m"]]
+        # ray direction in camera (x, z): (s, c); across it: (c, -s)
+        u = np.stack([s, c], axis=1) @ R2.T                  # ray in tracking (x, z)
+        v = np.stack([c, -s], axis=1) @ R2.T
+        R = np.zeros((len(par), 3, 3))
+        R[:, :2, :2] = (sd * sd)[:, None, None] * u[:, :, None] * u[:, None, :] + (sl * sl)[:, None, None] * (
+            v[:, :, None] * v[:, None, :])
+        R[:, 2, 2] = par[:, _F["sigma_yaw_rad"]] ** 2
         return R
+
+    def _costs(self, z, Rm, loc_cam, box, dcls, dpar, ti, widen: bool):
+        """Association cost (D, T) of detections vs tracks ``ti`` (inf: not allowed) and the 2D IoU
+        of their boxes; ``widen``: both gates times ``recover_gate_scale`` (the second stage)."""
+        r0 = z[:, 0][:, None] - self.x[ti, 0][None]
+        r1 = z[:, 1][:, None] - self.x[ti, 1][None]
+        gsc = dpar[:, _F["recover_gate_scale"]] if widen else np.ones(len(z))
+        gate = ((dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)) * gsc)[:, None]
+        d = np.hypot(r0, r1)
+        ok = (d <= gate) & (dcls[:, None] == self._cls_idx[ti][None])
+        cost = d / gate
+        gs = (dpar[:, _F["gate_sigma"]] * gsc)[:, None]
+        if np.any(gs > 0):                               # Mahalanobis distance with S = P + R (x, z)
+            S00 = self.P[ti, 0, 0][None] + Rm[:, 0, 0][:, None]
+            S01 = self.P[ti, 0, 1][None] + Rm[:, 0, 1][:, None]
+            S11 = self.P[ti, 1, 1][None] + Rm[:, 1, 1][:, None]
+            m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
+            use = gs > 0
+            ok &= ~use | (m2 <= gs * gs)
+            cost = np.where(use, np.sqrt(m2) / np.where(use, gs, 1.0), cost)
+        iou = iou_2d(box, self.box[ti])
+        cost = cost + dpar[:, _F["iou_weight"]][:, None] * (1.0 - iou)
+        return np.where(ok, cost, np.inf), iou
+
+    @staticmethod
+    def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Least-cost assignment of the allowed (finite) pairs of ``cost``: (rows, cols)."""
+        if cost.size == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        fin = np.isfinite(cost)
+        rows, cols = np.nonzero(fin.any(1))[0], np.nonzero(fin.any(0))[0]
+        if len(rows) == 0:
+            return rows, cols
+        sub = cost[np.ix_(rows, cols)]
+        big = 1e6 + 10.0 * float(np.max(sub[np.isfinite(sub)]))
+        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, big))
+        ok = np.isfinite(sub[r, k])
+        return rows[r[ok]], cols[k[ok]]
 
     # ----------------------------------------------------------------- the step
     def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
@@ -235,59 +303,88 @@ class Tracker:
         T = self._frame(pose)
         Rc, tc = T[:3, :3], T[:3, 3]
         R2 = Rc[np.ix_([0, 2], [0, 2])]
-        cfg = self.config
-        objs = [o for o in objects if float(o.score) >= cfg.min_score]
-        pm = {c: cfg.params(c) for c in set(self.cls) | {o.cls for o in objs}}   # class -> params, this frame
+        min_score = self.config.min_score
+        objs = [o for o in objects if float(o.score) >= min_score]
+        n = len(objs)
+        dcls_names = [o.cls for o in objs]
+        classes = sorted(set(self.cls) | set(dcls_names))
+        cidx, tab = self._param_table(classes)
+        self._cls_idx = np.array([cidx[c] for c in self.cls], np.int64)
+        tpar = tab[self._cls_idx]                                     # (T, F) rows of the tracks
 
         # Predict every track to this stamp.
         if len(self) and dt > 0:
-            par = [pm[c] for c in self.cls]
-            self.x, self.P = kf.predict(self.x, self.P, dt, np.array([p.q_pos for p in par]),
-                                        np.array([p.q_yaw for p in par]))
+            self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
 
         # Detections in the tracking frame.
-        n = len(objs)
+        dcls = np.array([cidx[c] for c in dcls_names], np.int64)
+        dpar = tab[dcls]
         loc_cam = np.array([o.location for o in objs], np.float64).reshape(n, 3)
         loc = loc_cam @ Rc.T + tc
         yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
         z = np.stack([loc[:, 0], loc[:, 2], yaw], axis=1) if n else np.zeros((0, 3))
-        dpar = [pm[o.cls] for o in objs]
-        box = np.array([getattr(o, "box_left", np.zeros(4)) for o in objs], np.float64).reshape(n, 4)
-        Rm = self._meas_noise(dpar, loc_cam[:, 2], R2) if n else np.zeros((0, 3, 3))
+        box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
+        score = np.array([float(o.score) for o in objs], np.float64)
+        Rm = self._meas_noise(dpar, loc_cam, R2)
 
-        # Associate per class.
+        # Associate: every class at once (pairs of different classes are not allowed). First
+        # stage: the gates; second stage (track recovery): the detections and tracks left over,
+        # with both gates widened by recover_gate_scale, pairs whose left boxes overlap the
+        # track's last box by recover_iou or more.
         det_track = np.full(n, -1, np.int64)
-        for c in sorted({o.cls for o in objs}):
-            di = np.array([k for k, o in enumerate(objs) if o.cls == c], np.int64)
-            ti = np.array([k for k, tc_ in enumerate(self.cls) if tc_ == c], np.int64)
-            if len(ti) == 0:
-                continue
-            p = pm[c]
-            d = np.hypot(z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None])
-            gate = (p.gate_m + p.gate_per_m * np.maximum(loc_cam[di, 2], 0.0))[:, None]
-            ok_pair = d <= gate
-            cost = d / gate
-            if p.gate_sigma > 0:                        # Mahalanobis distance with S = P + R (x, z)
-                S = self.P[ti][None, :, :2, :2] + Rm[di][:, None, :2, :2]          # (D, T, 2, 2)
-                r = np.stack([z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None]], -1)
-                det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
-                m2 = (S[..., 1, 1] * r[..., 0] ** 2 - 2 * S[..., 0, 1] * r[..., 0] * r[..., 1]
-                      + S[..., 0, 0] * r[..., 1] ** 2) / det
-                ok_pair &= m2 <= p.gate_sigma ** 2
-                cost = np.sqrt(m2) / p.gate_sigma
-            if p.iou_weight > 0:                        # image-plane overlap with the track's last box
-                cost = cost + p.iou_weight * (1.0 - iou_2d(box[di], self.box[ti]))
-            cost = np.where(ok_pair, cost, 1e9)
-            r, k = linear_sum_assignment(cost)
-            ok = cost[r, k] < 1e9
-            det_track[di[r[ok]]] = ti[k[ok]]
+        nt = len(self)
+        if n and nt:
+            ti = np.arange(nt)
+            cost, iou = self._costs(z, Rm, loc_cam, box, dcls, dpar, ti, False)
+            r, k = self._assign(cost)
+            det_track[r] = k
+            rec = dpar[:, _F["recover_iou"]] > 0
+            free_d = np.nonzero((det_track < 0) & rec)[0]
+            if len(free_d):
+                taken = np.zeros(nt, bool)
+                taken[det_track[det_track >= 0]] = True
+                free_t = np.nonzero(~taken)[0]
+                if len(free_t):
+                    c2, _ = self._costs(z[free_d], Rm[free_d], loc_cam[free_d], box[free_d], dcls[free_d],
+                                        dpar[free_d], free_t, True)
+                    c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
+                    r, k = self._assign(c2)
+                    det_track[free_d[r]] = free_t[k]
+
+        # Duplicates: an unmatched track whose last box overlaps a matched detection's box by
+        # merge_iou or more, within the widened gates, is the same object as that detection's
+        # track; the one with more hits keeps the detection and the other is deleted.
+        dup = np.zeros(nt, bool)
+        if n and nt:
+            md = np.nonzero((det_track >= 0) & (dpar[:, _F["merge_iou"]] > 0))[0]
+            taken = np.zeros(nt, bool)
+            taken[det_track[det_track >= 0]] = True
+            un = np.nonzero(~taken)[0]
+            if len(md) and len(un):
+                c3, io = self._costs(z[md], Rm[md], loc_cam[md], box[md], dcls[md], dpar[md], un, True)
+                cand = np.isfinite(c3) & (io >= dpar[md, _F["merge_iou"]][:, None])
+                if cand.any():
+                    a, b = np.nonzero(cand)
+                    used_d, used_u = set(), set()
+                    for k in np.argsort(-io[a, b], kind="stable"):
+                        d, u = md[a[k]], un[b[k]]
+                        if d in used_d or u in used_u:
+                            continue
+                        used_d.add(d)
+                        used_u.add(u)
+                        t = det_track[d]
+                        if self.hits[u] > self.hits[t]:
+                            det_track[d], dup[t] = u, True
+                        else:
+                            dup[u] = True
 
         # Update matched tracks.
         matched = det_track >= 0
-        track_det = np.full(len(self), -1, np.int64)
+        track_det = np.full(nt, -1, np.int64)
         track_det[det_track[matched]] = np.nonzero(matched)[0]
         if matched.any():
-            ti, di = det_track[matched], np.nonzero(matched)[0]
+            di = np.nonzero(matched)[0]
+            ti = det_track[di]
             zm = z[di].copy()
             pred_yaw = self.x[ti, 2]
             # Unwrap the measured yaw to the nearest of yaw + k pi around the prediction.
@@ -296,8 +393,8 @@ class Tracker:
             agrees = np.abs(_wrap(diff)) <= np.pi / 2
             zm[:, 2] = pred_yaw + half
             self.x[ti], self.P[ti] = kf.update(self.x[ti], self.P[ti], zm, Rm[di])
-            decay = np.array([dpar[d].flip_vote_decay for d in di])
-            a = np.array([dpar[d].dims_alpha for d in di])
+            decay = dpar[di, _F["flip_vote_decay"]]
+            a = dpar[di, _F["dims_alpha"]]
             vote = decay * self.vote[ti] + np.where(agrees, 1.0, -1.0)
             flip = vote < 0                             # the measurements point the other way
             self.x[ti[flip], 2] += np.pi
@@ -305,18 +402,19 @@ class Tracker:
             dims = np.array([objs[d].dims for d in di], np.float64).reshape(-1, 3)
             self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims
             self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
-            self.score[ti] = [float(objs[d].score) for d in di]
+            self.score[ti] = score[di]
             self.box[ti] = box[di]
             self.hits[ti] += 1
             self.misses[ti] = 0
 
-        # Misses: tentative tracks die at once, confirmed ones after max_misses.
-        if len(self):
+        # Misses: a tentative track survives tentative_max_misses consecutive misses, a
+        # confirmed one max_misses.
+        if nt:
             unmatched = track_det < 0
             self.misses[unmatched] += 1
-            maxm = np.array([pm[c].max_misses for c in self.cls], np.int64)
-            conf = self._confirmed_mask(pm)
-            dead = unmatched & ((~conf) | (self.misses > maxm))
+            conf = self.hits >= tpar[:, _F["min_hits"]]
+            maxm = np.where(conf, tpar[:, _F["max_misses"]], tpar[:, _F["tentative_max_misses"]])
+            dead = unmatched & ((self.misses > maxm) | dup)
             if dead.any():
                 keep = ~dead
                 track_det = track_det[keep]
@@ -325,23 +423,24 @@ class Tracker:
         # Births.
         new = np.nonzero(~matched)[0]
         if len(new):
-            x0, P0 = kf.initial_state(z[new], Rm[new], np.array([dpar[k].init_vel_sigma_mps for k in new]),
-                                      np.array([dpar[k].init_yaw_rate_sigma for k in new]))
+            x0, P0 = kf.initial_state(z[new], Rm[new], dpar[new, _F["init_vel_sigma_mps"]],
+                                      dpar[new, _F["init_yaw_rate_sigma"]])
             self.x = np.concatenate([self.x, x0])
             self.P = np.concatenate([self.P, P0])
             self.ids = np.concatenate([self.ids, np.arange(self._next_id, self._next_id + len(new))])
             self._next_id += len(new)
-            self.cls += [objs[k].cls for k in new]
+            self.cls += [dcls_names[k] for k in new]
+            self._cls_idx = np.concatenate([self._cls_idx, dcls[new]])
             self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
             self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
             self.y = np.concatenate([self.y, loc[new, 1]])
             self.dims = np.concatenate([self.dims, np.array([objs[k].dims for k in new], np.float64).reshape(-1, 3)])
-            self.score = np.concatenate([self.score, [float(objs[k].score) for k in new]])
+            self.score = np.concatenate([self.score, score[new]])
             self.vote = np.concatenate([self.vote, np.ones(len(new))])
             self.box = np.concatenate([self.box, box[new]])
             track_det = np.concatenate([track_det, new])
 
-        conf = self._confirmed_mask(pm)
+        conf = self.hits >= tab[self._cls_idx, _F["min_hits"]]
         idx = np.nonzero(conf & (track_det >= 0))[0]
         return self._tracks(idx, Rc, tc, conf, [objs[track_det[i]] for i in idx])
 
