@@ -77,6 +77,7 @@ class ClassParams:
     tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
     recover_iou: float = 0.0             # 2nd-stage association: min 2D IoU with the track's last box (0 = off)
     recover_gate_scale: float = 2.0      # ... with both gates widened by this factor
+    outlier_iou: float = 0.0             # 3rd stage: a confirmed track's last box overlapped this much, depth ignored (0 = off)
     merge_iou: float = 0.0               # an unmatched track overlapping a matched detection this much is a duplicate (0 = off)
 
 
@@ -332,6 +333,7 @@ class Tracker:
         # with both gates widened by recover_gate_scale, pairs whose left boxes overlap the
         # track's last box by recover_iou or more.
         det_track = np.full(n, -1, np.int64)
+        box_only = np.zeros(n, bool)                  # matched on the image box alone (depth outlier)
         nt = len(self)
         if n and nt:
             ti = np.arange(nt)
@@ -350,6 +352,21 @@ class Tracker:
                     c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
                     r, k = self._assign(c2)
                     det_track[free_d[r]] = free_t[k]
+            # Third stage (depth outliers): a detection left over whose left box overlaps a
+            # confirmed track's last box by outlier_iou or more, at any 3D distance, is that
+            # track seen with a wrong depth: matched, but its 3D position is not used.
+            free_d = np.nonzero((det_track < 0) & (dpar[:, _F["outlier_iou"]] > 0))[0]
+            if len(free_d):
+                taken = np.zeros(nt, bool)
+                taken[det_track[det_track >= 0]] = True
+                free_t = np.nonzero(~taken & (self.hits >= tpar[:, _F["min_hits"]]))[0]
+                if len(free_t):
+                    io = iou[np.ix_(free_d, free_t)]
+                    ok = (io >= dpar[free_d, _F["outlier_iou"]][:, None]) & (
+                        dcls[free_d][:, None] == self._cls_idx[free_t][None])
+                    r, k = self._assign(np.where(ok, 1.0 - io, np.inf))
+                    det_track[free_d[r]] = free_t[k]
+                    box_only[free_d[r]] = True
 
         # Duplicates: an unmatched track whose last box overlaps a matched detection's box by
         # merge_iou or more, within the widened gates, is the same object as that detection's
@@ -383,7 +400,7 @@ class Tracker:
         track_det = np.full(nt, -1, np.int64)
         track_det[det_track[matched]] = np.nonzero(matched)[0]
         if matched.any():
-            di = np.nonzero(matched)[0]
+            di = np.nonzero(matched & ~box_only)[0]
             ti = det_track[di]
             zm = z[di].copy()
             pred_yaw = self.x[ti, 2]
@@ -402,6 +419,8 @@ class Tracker:
             dims = np.array([objs[d].dims for d in di], np.float64).reshape(-1, 3)
             self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims
             self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
+            di = np.nonzero(matched)[0]
+            ti = det_track[di]
             self.score[ti] = score[di]
             self.box[ti] = box[di]
             self.hits[ti] += 1
