@@ -34,13 +34,14 @@ def process_noise(dt: float, q_pos: np.ndarray, q_yaw: np.ndarray) -> np.ndarray
     """Process noise Q (N, 6, 6) over ``dt`` seconds for per-track densities ``q_pos`` (N,)
     (m^2/s^3, shared by x and z) and ``q_yaw`` (N,) (rad^2/s^3)."""
     q_pos, q_yaw = np.atleast_1d(q_pos).astype(np.float64), np.atleast_1d(q_yaw).astype(np.float64)
-    q = np.stack([q_pos, q_pos, q_yaw], axis=1)                  # (N, 3)
-    Q = np.zeros((len(q), STATE_DIM, STATE_DIM))
-    i = np.arange(3)
-    Q[:, i, i] = q * dt ** 3 / 3.0
-    Q[:, i, i + 3] = Q[:, i + 3, i] = q * dt ** 2 / 2.0
-    Q[:, i + 3, i + 3] = q * dt
-    return Q
+    a, b, c = dt ** 3 / 3.0, dt ** 2 / 2.0, dt
+    tpos = np.zeros((STATE_DIM, STATE_DIM))                      # Q of unit density, x and z
+    tpos[[0, 1, 3, 4], [0, 1, 3, 4]] = a, a, c, c
+    tpos[[0, 3, 1, 4], [3, 0, 4, 1]] = b
+    tyaw = np.zeros((STATE_DIM, STATE_DIM))                      # ... yaw
+    tyaw[[2, 5], [2, 5]] = a, c
+    tyaw[[2, 5], [5, 2]] = b
+    return q_pos[:, None, None] * tpos + q_yaw[:, None, None] * tyaw
 
 
 def predict(x: np.ndarray, P: np.ndarray, dt: float, q_pos: np.ndarray, q_yaw: np.ndarray):

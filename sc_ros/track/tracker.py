@@ -48,7 +48,6 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sc_ros.geometry.iou import iou_2d
 from sc_ros.track import kalman as kf
 
 TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
@@ -77,8 +76,8 @@ class ClassParams:
     tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
     recover_iou: float = 0.0             # 2nd-stage association: min 2D IoU with the track's last box (0 = off)
     recover_gate_scale: float = 2.0      # ... with both gates widened by this factor
-    outlier_iou: float = 0.0             # 3rd stage: a confirmed track's last box overlapped this much, depth ignored (0 = off)
-    merge_iou: float = 0.0               # an unmatched track overlapping a matched detection this much is a duplicate (0 = off)
+    outlier_iou: float = 0.0             # 3rd stage: min IoU with a confirmed track's last box, depth ignored (0 = off)
+    merge_iou: float = 0.0               # min IoU of a coasting track with a matched detection: duplicate (0 = off)
 
 
 DEFAULT_CLASS_PARAMS = {
@@ -149,8 +148,8 @@ class Track:
 
 def _yaw_to_frame(R: np.ndarray, ry: np.ndarray) -> np.ndarray:
     """KITTI yaw (about y) of headings ``ry`` after rotating them by ``R`` (3, 3)."""
-    h = np.stack([np.cos(ry), np.zeros_like(ry), -np.sin(ry)], axis=-1) @ R.T
-    return np.arctan2(-h[..., 2], h[..., 0])
+    c, s = np.cos(ry), np.sin(ry)                     # heading (c, 0, -s); rotated: R @ heading
+    return np.arctan2(R[2, 2] * s - R[2, 0] * c, R[0, 0] * c - R[0, 2] * s)
 
 
 def _wrap(a):
@@ -244,37 +243,57 @@ class Tracker:
         # range std: the depth std (a function of z) scaled from depth to range along the ray
         sd = (par[:, _F["sigma_depth_m"]] + par[:, _F["sigma_depth_per_m2"]] * z * z) / np.maximum(c, 0.2)
         sl = par[:, _F["sigma_lateral_m"]]
-        # ray direction in camera (x, z): (s, c); across it: (c, -s)
-        u = np.stack([s, c], axis=1) @ R2.T                  # ray in tracking (x, z)
-        v = np.stack([c, -s], axis=1) @ R2.T
+        # ray direction in camera (x, z): (s, c), across it: (c, -s); u, v: both in tracking (x, z)
+        u0, u1 = R2[0, 0] * s + R2[0, 1] * c, R2[1, 0] * s + R2[1, 1] * c
+        v0, v1 = R2[0, 0] * c - R2[0, 1] * s, R2[1, 0] * c - R2[1, 1] * s
+        sd2, sl2 = sd * sd, sl * sl
         R = np.zeros((len(par), 3, 3))
-        R[:, :2, :2] = (sd * sd)[:, None, None] * u[:, :, None] * u[:, None, :] + (sl * sl)[:, None, None] * (
-            v[:, :, None] * v[:, None, :])
+        R[:, 0, 0] = sd2 * u0 * u0 + sl2 * v0 * v0
+        R[:, 0, 1] = R[:, 1, 0] = sd2 * u0 * u1 + sl2 * v0 * v1
+        R[:, 1, 1] = sd2 * u1 * u1 + sl2 * v1 * v1
         R[:, 2, 2] = par[:, _F["sigma_yaw_rad"]] ** 2
         return R
 
-    def _costs(self, z, Rm, loc_cam, box, dcls, dpar, ti, widen: bool):
-        """Association cost (D, T) of detections vs tracks ``ti`` (inf: not allowed) and the 2D IoU
-        of their boxes; ``widen``: both gates times ``recover_gate_scale`` (the second stage)."""
-        r0 = z[:, 0][:, None] - self.x[ti, 0][None]
-        r1 = z[:, 1][:, None] - self.x[ti, 1][None]
-        gsc = dpar[:, _F["recover_gate_scale"]] if widen else np.ones(len(z))
-        gate = ((dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)) * gsc)[:, None]
-        d = np.hypot(r0, r1)
-        ok = (d <= gate) & (dcls[:, None] == self._cls_idx[ti][None])
-        cost = d / gate
-        gs = (dpar[:, _F["gate_sigma"]] * gsc)[:, None]
-        if np.any(gs > 0):                               # Mahalanobis distance with S = P + R (x, z)
-            S00 = self.P[ti, 0, 0][None] + Rm[:, 0, 0][:, None]
-            S01 = self.P[ti, 0, 1][None] + Rm[:, 0, 1][:, None]
-            S11 = self.P[ti, 1, 1][None] + Rm[:, 1, 1][:, None]
-            m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
-            use = gs > 0
-            ok &= ~use | (m2 <= gs * gs)
-            cost = np.where(use, np.sqrt(m2) / np.where(use, gs, 1.0), cost)
-        iou = iou_2d(box, self.box[ti])
-        cost = cost + dpar[:, _F["iou_weight"]][:, None] * (1.0 - iou)
-        return np.where(ok, cost, np.inf), iou
+    def _pair_terms(self, z, Rm, loc_cam, box, dcls, dpar):
+        """Every detection against every track, (D, T) arrays: ground-plane distance over the
+        metric gate ``d_gate``, squared Mahalanobis distance over gate_sigma^2 ``m_gate``
+        (0 where gate_sigma = 0: no Mahalanobis gate), 2D IoU with the track's last box ``iou``,
+        same class ``same``."""
+        r0 = z[:, 0][:, None] - self.x[:, 0]
+        r1 = z[:, 1][:, None] - self.x[:, 1]
+        gate = dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
+        d_gate = np.sqrt(r0 * r0 + r1 * r1) / gate[:, None]
+        S00 = self.P[:, 0, 0] + Rm[:, 0, 0][:, None]             # S = P + R (x, z)
+        S01 = self.P[:, 0, 1] + Rm[:, 0, 1][:, None]
+        S11 = self.P[:, 1, 1] + Rm[:, 1, 1][:, None]
+        gs = dpar[:, _F["gate_sigma"]]
+        inv = np.where(gs > 0, 1.0 / np.maximum(gs, 1e-12) ** 2, 0.0)[:, None]
+        m_gate = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01) * inv
+        tb = self.box
+        w = np.minimum(box[:, 2][:, None], tb[:, 2]) - np.maximum(box[:, 0][:, None], tb[:, 0])
+        h = np.minimum(box[:, 3][:, None], tb[:, 3]) - np.maximum(box[:, 1][:, None], tb[:, 1])
+        inter = np.maximum(w, 0.0) * np.maximum(h, 0.0)
+        union = ((box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1]))[:, None] + (tb[:, 2] - tb[:, 0]) * (
+            tb[:, 3] - tb[:, 1]) - inter
+        iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+        return {"d_gate": d_gate, "m_gate": m_gate, "iou": iou, "same": dcls[:, None] == self._cls_idx}
+
+    @staticmethod
+    def _cost(terms, dpar, di, ti, widen: bool) -> np.ndarray:
+        """Association cost (len(di), len(ti)) of detections ``di`` vs tracks ``ti`` (inf: not
+        allowed): the Mahalanobis distance in gate units (or the metric distance where
+        gate_sigma = 0) plus ``iou_weight * (1 - IoU)``; ``widen``: both gates times
+        ``recover_gate_scale`` (the second stage)."""
+        ix = np.ix_(di, ti)
+        dg, mg, iou = terms["d_gate"][ix], terms["m_gate"][ix], terms["iou"][ix]
+        par = dpar[di]
+        sc = par[:, _F["recover_gate_scale"]][:, None] if widen else 1.0
+        m = np.sqrt(mg) / sc
+        dg = dg / sc
+        ok = terms["same"][ix] & (dg <= 1.0) & (m <= 1.0)
+        dist = np.where((par[:, _F["gate_sigma"]] > 0)[:, None], m, dg)
+        cost = dist + par[:, _F["iou_weight"]][:, None] * (1.0 - iou)
+        return np.where(ok, cost, np.inf)
 
     @staticmethod
     def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -323,7 +342,8 @@ class Tracker:
         loc_cam = np.array([o.location for o in objs], np.float64).reshape(n, 3)
         loc = loc_cam @ Rc.T + tc
         yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
-        z = np.stack([loc[:, 0], loc[:, 2], yaw], axis=1) if n else np.zeros((0, 3))
+        z = np.empty((n, 3))
+        z[:, 0], z[:, 1], z[:, 2] = loc[:, 0], loc[:, 2], yaw
         box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
         score = np.array([float(o.score) for o in objs], np.float64)
         Rm = self._meas_noise(dpar, loc_cam, R2)
@@ -336,9 +356,9 @@ class Tracker:
         box_only = np.zeros(n, bool)                  # matched on the image box alone (depth outlier)
         nt = len(self)
         if n and nt:
-            ti = np.arange(nt)
-            cost, iou = self._costs(z, Rm, loc_cam, box, dcls, dpar, ti, False)
-            r, k = self._assign(cost)
+            terms = self._pair_terms(z, Rm, loc_cam, box, dcls, dpar)
+            iou = terms["iou"]
+            r, k = self._assign(self._cost(terms, dpar, np.arange(n), np.arange(nt), False))
             det_track[r] = k
             rec = dpar[:, _F["recover_iou"]] > 0
             free_d = np.nonzero((det_track < 0) & rec)[0]
@@ -347,8 +367,7 @@ class Tracker:
                 taken[det_track[det_track >= 0]] = True
                 free_t = np.nonzero(~taken)[0]
                 if len(free_t):
-                    c2, _ = self._costs(z[free_d], Rm[free_d], loc_cam[free_d], box[free_d], dcls[free_d],
-                                        dpar[free_d], free_t, True)
+                    c2 = self._cost(terms, dpar, free_d, free_t, True)
                     c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
                     r, k = self._assign(c2)
                     det_track[free_d[r]] = free_t[k]
@@ -378,7 +397,7 @@ class Tracker:
             taken[det_track[det_track >= 0]] = True
             un = np.nonzero(~taken)[0]
             if len(md) and len(un):
-                c3, io = self._costs(z[md], Rm[md], loc_cam[md], box[md], dcls[md], dpar[md], un, True)
+                c3, io = self._cost(terms, dpar, md, un, True), iou[np.ix_(md, un)]
                 cand = np.isfinite(c3) & (io >= dpar[md, _F["merge_iou"]][:, None])
                 if cand.any():
                     a, b = np.nonzero(cand)
@@ -467,14 +486,18 @@ class Tracker:
     def _tracks(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, conf: np.ndarray, dets=None) -> list[Track]:
         """Tracks ``idx`` in the camera frame of (Rc, tc) (camera-to-tracking rotation, translation)."""
         x = self.x[idx]
-        p_trk = np.stack([x[:, 0], self.y[idx], x[:, 1]], axis=1)
+        p_trk = np.empty((len(idx), 3))
+        p_trk[:, 0], p_trk[:, 1], p_trk[:, 2] = x[:, 0], self.y[idx], x[:, 1]
         loc = (p_trk - tc) @ Rc                                   # R^T (p - t)
-        vel = np.stack([x[:, 3], np.zeros(len(idx)), x[:, 4]], axis=1) @ Rc
+        v_trk = np.zeros((len(idx), 3))
+        v_trk[:, 0], v_trk[:, 2] = x[:, 3], x[:, 4]
+        vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
         dets = dets if dets is not None else [None] * len(idx)
-        return [Track(int(self.ids[i]), self.cls[i], float(self.score[i]), loc[k], float(ry[k]), self.dims[i].copy(),
-                      vel[k], float(x[k, 5]), int(self.hits[i]), int(self.misses[i]), bool(conf[i]), dets[k])
-                for k, i in enumerate(idx)]
+        cls = self.cls
+        cols = zip(idx.tolist(), self.ids[idx].tolist(), self.score[idx].tolist(), loc, ry.tolist(), self.dims[idx],
+                   vel, x[:, 5].tolist(), self.hits[idx].tolist(), self.misses[idx].tolist(), conf[idx].tolist(), dets)
+        return [Track(i, cls[k], *rest) for k, i, *rest in cols]
 
     def tracks(self, pose: np.ndarray | None = None, confirmed_only: bool = True) -> list[Track]:
         """Every live track (coasting ones too) in the camera frame of ``pose`` (the last
