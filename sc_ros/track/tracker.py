@@ -1,5 +1,6 @@
 """Multi-object 3D tracker: per class, a constant-velocity Kalman filter on the ground plane and
-Hungarian association on bird's-eye-view centre distance (numpy + scipy, no ROS, no torch).
+Hungarian association on bird's-eye-view centre distance and left-image box overlap (numpy +
+scipy, no ROS, no torch).
 
 Frames. Detections come in the left rectified camera frame (x right, y down, z forward,
 metres; KITTI bottom-centre locations, ``rotation_y`` about the camera y axis). Without ego
@@ -15,21 +16,48 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
 
 - birth: every detection that matches no track starts a *tentative* track; it becomes
   *confirmed* (published, and given its id) on its ``min_hits``-th matched frame. A tentative
-  track that misses a frame is deleted (one false detection makes no track).
+  track that misses more than ``tentative_max_misses`` consecutive frames (default 0: its first
+  miss) is deleted (one false detection makes no track).
 - death: a confirmed track is kept, coasting on its prediction, through up to ``max_misses``
   consecutive frames without a match and deleted at the next miss.
+- duplicates: a track left unmatched whose last left-image box overlaps a matched detection's box
+  by ``merge_iou`` or more (within the widened gates of the recovery stage) follows the same
+  object as that detection's track: of the two, the one with more hits keeps the detection (and
+  its id), the other is deleted.
 - ids are positive integers, unique over the tracker's life (a reset does not reuse them).
 
-Association, per class: pairs are gated on the ground-plane distance (metres) between a track's
-predicted centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the
-detection's camera z, because stereo depth error grows with it); the cost of a gated pair is
-that distance over the gate (with ``gate_sigma`` > 0: the pair must also lie within ``gate_sigma``
-innovation standard deviations, ``S = P_xz + R_xz``, and the cost is that Mahalanobis distance over
-``gate_sigma``: a young or coasting track, whose velocity is uncertain, gets a wide gate, a settled
-one a tight gate) plus ``iou_weight * (1 - IoU)`` of the detection's left-image box
-with the track's last matched box (the image plane separates neighbours that stereo depth
-noise, mostly along the viewing ray, does not: parked rows); the Hungarian method
-(``scipy.optimize.linear_sum_assignment``) picks the assignment of least total cost.
+Association, all classes at once (a pair of different classes is never allowed), in three stages:
+
+1. gates: pairs are gated on the ground-plane distance (metres) between a track's predicted
+   centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the detection's
+   camera z, because stereo depth error grows with it), and (``gate_sigma`` > 0) on the
+   Mahalanobis distance, at ``gate_sigma`` innovation standard deviations (``S = P_xz + R_xz``: a
+   young or coasting track, whose velocity is uncertain, gets a wide gate, a settled one a tight
+   gate). The cost of a gated pair is that Mahalanobis distance over ``gate_sigma`` (the metric
+   distance over the gate where ``gate_sigma`` = 0) plus ``iou_weight * (1 - IoU)`` of the
+   detection's left-image box with the track's last matched box (the image plane separates
+   neighbours that stereo depth noise, mostly along the viewing ray, does not: parked rows); the
+   Hungarian method (``scipy.optimize.linear_sum_assignment``) picks the assignment of least
+   total cost.
+2. recovery: the detections and tracks left over, with both gates widened by
+   ``recover_gate_scale``, and only pairs whose boxes overlap by ``recover_iou`` or more (a track
+   whose prediction drifted, e.g. a velocity thrown off by depth noise, is found again by its
+   image box instead of being re-born under a new id).
+3. depth outliers: a detection still left over whose box overlaps a *confirmed* track's last box
+   by ``outlier_iou`` or more, at any 3D distance, is that track seen with a wrong depth (the
+   stereo depth of small, far or occluded cars fails by 10-30 m now and then while its image box
+   stays right): it is matched (the track keeps its id and counts a hit) but its 3D position is
+   not used in the filter.
+
+Measurement noise (stereo): the position error of a detection is an ellipse aligned with the
+viewing ray: ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range (the stereo law
+``sigma_z = z^2 sigma_d / (f b)``, scaled from depth to range along the ray) and
+``sigma_lateral_m`` across it.
+
+Velocity output: a track's velocity that lies within ``still_sigma`` standard deviations of zero
+(Mahalanobis distance with its covariance ``P_v``) is published as zero: the data do not show the
+object moving (parked cars, whose apparent motion is stereo depth noise). The filter state keeps
+the estimate.
 
 Yaw: a flip of the measured yaw by pi (front/back confusion) is not motion: each measured yaw
 is unwrapped to the nearest of ``theta + k pi`` around the predicted yaw before the update, so
@@ -74,11 +102,11 @@ class ClassParams:
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
     tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
-    recover_iou: float = 0.0             # 2nd-stage association: min 2D IoU with the track's last box (0 = off)
+    recover_iou: float = 0.3             # 2nd stage (recovery): min 2D IoU with the track's last box (0 = off) ...
     recover_gate_scale: float = 2.0      # ... with both gates widened by this factor
-    outlier_iou: float = 0.0             # 3rd stage: min IoU with a confirmed track's last box, depth ignored (0 = off)
-    merge_iou: float = 0.0               # min IoU of a coasting track with a matched detection: duplicate (0 = off)
-
+    outlier_iou: float = 0.5             # 3rd stage (depth outlier): min IoU with a confirmed track's box (0 = off)
+    merge_iou: float = 0.5               # min IoU of a coasting track's last box with a matched detection (0 = off)
+    still_sigma: float = 2.0             # a velocity within this many stds of 0 is published as 0 (0 = off)
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
@@ -256,9 +284,8 @@ class Tracker:
 
     def _pair_terms(self, z, Rm, loc_cam, box, dcls, dpar):
         """Every detection against every track, (D, T) arrays: ground-plane distance over the
-        metric gate ``d_gate``, squared Mahalanobis distance over gate_sigma^2 ``m_gate``
-        (0 where gate_sigma = 0: no Mahalanobis gate), 2D IoU with the track's last box ``iou``,
-        same class ``same``."""
+        metric gate ``d_gate``, squared Mahalanobis distance ``m2`` (S = P + R in x, z), 2D IoU
+        with the track's last box ``iou``, same class ``same``."""
         r0 = z[:, 0][:, None] - self.x[:, 0]
         r1 = z[:, 1][:, None] - self.x[:, 1]
         gate = dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
@@ -266,9 +293,7 @@ class Tracker:
         S00 = self.P[:, 0, 0] + Rm[:, 0, 0][:, None]             # S = P + R (x, z)
         S01 = self.P[:, 0, 1] + Rm[:, 0, 1][:, None]
         S11 = self.P[:, 1, 1] + Rm[:, 1, 1][:, None]
-        gs = dpar[:, _F["gate_sigma"]]
-        inv = np.where(gs > 0, 1.0 / np.maximum(gs, 1e-12) ** 2, 0.0)[:, None]
-        m_gate = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01) * inv
+        m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
         tb = self.box
         w = np.minimum(box[:, 2][:, None], tb[:, 2]) - np.maximum(box[:, 0][:, None], tb[:, 0])
         h = np.minimum(box[:, 3][:, None], tb[:, 3]) - np.maximum(box[:, 1][:, None], tb[:, 1])
@@ -276,7 +301,7 @@ class Tracker:
         union = ((box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1]))[:, None] + (tb[:, 2] - tb[:, 0]) * (
             tb[:, 3] - tb[:, 1]) - inter
         iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-        return {"d_gate": d_gate, "m_gate": m_gate, "iou": iou, "same": dcls[:, None] == self._cls_idx}
+        return {"d_gate": d_gate, "m2": m2, "iou": iou, "same": dcls[:, None] == self._cls_idx}
 
     @staticmethod
     def _cost(terms, dpar, di, ti, widen: bool) -> np.ndarray:
@@ -284,13 +309,16 @@ class Tracker:
         allowed): the Mahalanobis distance in gate units (or the metric distance where
         gate_sigma = 0) plus ``iou_weight * (1 - IoU)``; ``widen``: both gates times
         ``recover_gate_scale`` (the second stage)."""
-        ix = np.ix_(di, ti)
-        dg, mg, iou = terms["d_gate"][ix], terms["m_gate"][ix], terms["iou"][ix]
-        par = dpar[di]
+        if di is None:                                   # every detection and track
+            dg, m2, iou, same, par = terms["d_gate"], terms["m2"], terms["iou"], terms["same"], dpar
+        else:
+            ix = np.ix_(di, ti)
+            dg, m2, iou, same, par = terms["d_gate"][ix], terms["m2"][ix], terms["iou"][ix], terms["same"][ix], dpar[di]
         sc = par[:, _F["recover_gate_scale"]][:, None] if widen else 1.0
-        m = np.sqrt(mg) / sc
+        gs = par[:, _F["gate_sigma"]][:, None]
+        m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0) / sc
         dg = dg / sc
-        ok = terms["same"][ix] & (dg <= 1.0) & (m <= 1.0)
+        ok = same & (dg <= 1.0) & (m <= 1.0)
         dist = np.where((par[:, _F["gate_sigma"]] > 0)[:, None], m, dg)
         cost = dist + par[:, _F["iou_weight"]][:, None] * (1.0 - iou)
         return np.where(ok, cost, np.inf)
@@ -346,6 +374,7 @@ class Tracker:
         z[:, 0], z[:, 1], z[:, 2] = loc[:, 0], loc[:, 2], yaw
         box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
         score = np.array([float(o.score) for o in objs], np.float64)
+        dims = np.array([o.dims for o in objs], np.float64).reshape(n, 3)
         Rm = self._meas_noise(dpar, loc_cam, R2)
 
         # Associate: every class at once (pairs of different classes are not allowed). First
@@ -358,7 +387,7 @@ class Tracker:
         if n and nt:
             terms = self._pair_terms(z, Rm, loc_cam, box, dcls, dpar)
             iou = terms["iou"]
-            r, k = self._assign(self._cost(terms, dpar, np.arange(n), np.arange(nt), False))
+            r, k = self._assign(self._cost(terms, dpar, None, None, False))
             det_track[r] = k
             rec = dpar[:, _F["recover_iou"]] > 0
             free_d = np.nonzero((det_track < 0) & rec)[0]
@@ -435,8 +464,7 @@ class Tracker:
             flip = vote < 0                             # the measurements point the other way
             self.x[ti[flip], 2] += np.pi
             self.vote[ti] = np.abs(vote)
-            dims = np.array([objs[d].dims for d in di], np.float64).reshape(-1, 3)
-            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims
+            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims[di]
             self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
             di = np.nonzero(matched)[0]
             ti = det_track[di]
@@ -472,7 +500,7 @@ class Tracker:
             self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
             self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
             self.y = np.concatenate([self.y, loc[new, 1]])
-            self.dims = np.concatenate([self.dims, np.array([objs[k].dims for k in new], np.float64).reshape(-1, 3)])
+            self.dims = np.concatenate([self.dims, dims[new]])
             self.score = np.concatenate([self.score, score[new]])
             self.vote = np.concatenate([self.vote, np.ones(len(new))])
             self.box = np.concatenate([self.box, box[new]])
@@ -491,6 +519,15 @@ class Tracker:
         loc = (p_trk - tc) @ Rc                                   # R^T (p - t)
         v_trk = np.zeros((len(idx), 3))
         v_trk[:, 0], v_trk[:, 2] = x[:, 3], x[:, 4]
+        if self._ptab is not None and len(idx):
+            # a velocity within still_sigma stds of zero (its covariance P_v) is published as 0
+            ks = self._ptab[3][self._cls_idx[idx], _F["still_sigma"]]
+            if np.any(ks > 0):
+                Pv = self.P[idx, 3:5, 3:5]
+                vx, vz = x[:, 3], x[:, 4]
+                mv = (Pv[:, 1, 1] * vx * vx - 2 * Pv[:, 0, 1] * vx * vz + Pv[:, 0, 0] * vz * vz) / (
+                    Pv[:, 0, 0] * Pv[:, 1, 1] - Pv[:, 0, 1] ** 2)
+                v_trk[mv < ks * ks] = 0.0
         vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
         dets = dets if dets is not None else [None] * len(idx)
