@@ -91,6 +91,18 @@
     track_car_q_pos: 0.25
     # Car white-acceleration noise density of yaw (rad^2/s^3).
     track_car_q_yaw: 1.0
+    # Missed frames a tentative Car track survives (0: dies at its first miss).
+    track_car_tentative_max_misses: 0
+    # Car track recovery (2nd association stage): min 2D IoU of a detection with a track's last box (0 = off).
+    track_car_recover_iou: 0.3
+    # Factor on both Car gates in the recovery stage and the duplicate test.
+    track_car_recover_gate_scale: 2.0
+    # Car depth outliers (3rd stage): min 2D IoU with a confirmed track's last box to match at any 3D distance, depth not used (0 = off).
+    track_car_outlier_iou: 0.5
+    # Min 2D IoU of an unmatched Car track's last box with a matched detection for it to be a duplicate (deleted; 0 = off).
+    track_car_merge_iou: 0.5
+    # A Car velocity within this many standard deviations of zero is published as zero (0 = off).
+    track_car_still_sigma: 2.0
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
@@ -105,6 +117,18 @@
     track_pedestrian_q_pos: 0.5
     # Pedestrian white-acceleration noise density of yaw (rad^2/s^3).
     track_pedestrian_q_yaw: 4.0
+    # Missed frames a tentative Pedestrian track survives (0: dies at its first miss).
+    track_pedestrian_tentative_max_misses: 0
+    # Pedestrian track recovery (2nd association stage): min 2D IoU of a detection with a track's last box (0 = off).
+    track_pedestrian_recover_iou: 0.3
+    # Factor on both Pedestrian gates in the recovery stage and the duplicate test.
+    track_pedestrian_recover_gate_scale: 2.0
+    # Pedestrian depth outliers (3rd stage): min 2D IoU with a confirmed track's last box to match at any 3D distance, depth not used (0 = off).
+    track_pedestrian_outlier_iou: 0.5
+    # Min 2D IoU of an unmatched Pedestrian track's last box with a matched detection for it to be a duplicate (deleted; 0 = off).
+    track_pedestrian_merge_iou: 0.5
+    # A Pedestrian velocity within this many standard deviations of zero is published as zero (0 = off).
+    track_pedestrian_still_sigma: 2.0
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
@@ -119,3 +143,15 @@
     track_cyclist_q_pos: 0.8
     # Cyclist white-acceleration noise density of yaw (rad^2/s^3).
     track_cyclist_q_yaw: 2.0
+    # Missed frames a tentative Cyclist track survives (0: dies at its first miss).
+    track_cyclist_tentative_max_misses: 0
+    # Cyclist track recovery (2nd association stage): min 2D IoU of a detection with a track's last box (0 = off).
+    track_cyclist_recover_iou: 0.3
+    # Factor on both Cyclist gates in the recovery stage and the duplicate test.
+    track_cyclist_recover_gate_scale: 2.0
+    # Cyclist depth outliers (3rd stage): min 2D IoU with a confirmed track's last box to match at any 3D distance, depth not used (0 = off).
+    track_cyclist_outlier_iou: 0.5
+    # Min 2D IoU of an unmatched Cyclist track's last box with a matched detection for it to be a duplicate (deleted; 0 = off).
+    track_cyclist_merge_iou: 0.5
+    # A Cyclist velocity within this many standard deviations of zero is published as zero (0 = off).
+    track_cyclist_still_sigma: 2.0

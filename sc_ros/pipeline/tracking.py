@@ -38,6 +38,18 @@ TRACK_PARAM_SPECS = (
     TrackParamSpec("gate_sigma", (0.0, 50.0), "{cls} Mahalanobis gate in innovation standard deviations (0 = off)"),
     TrackParamSpec("q_pos", (0.001, 100.0), "{cls} white-acceleration noise density of x and z (m^2/s^3)"),
     TrackParamSpec("q_yaw", (0.001, 100.0), "{cls} white-acceleration noise density of yaw (rad^2/s^3)"),
+    TrackParamSpec("tentative_max_misses", (0, 10), "missed frames a tentative {cls} track survives (0: dies at its "
+                   "first miss)"),
+    TrackParamSpec("recover_iou", (0.0, 1.0), "{cls} track recovery (2nd association stage): min 2D IoU of a "
+                   "detection with a track's last box (0 = off)"),
+    TrackParamSpec("recover_gate_scale", (1.0, 20.0), "factor on both {cls} gates in the recovery stage and the "
+                   "duplicate test"),
+    TrackParamSpec("outlier_iou", (0.0, 1.0), "{cls} depth outliers (3rd stage): min 2D IoU with a confirmed track's "
+                   "last box to match at any 3D distance, depth not used (0 = off)"),
+    TrackParamSpec("merge_iou", (0.0, 1.0), "min 2D IoU of an unmatched {cls} track's last box with a matched "
+                   "detection for it to be a duplicate (deleted; 0 = off)"),
+    TrackParamSpec("still_sigma", (0.0, 10.0), "a {cls} velocity within this many standard deviations of zero is "
+                   "published as zero (0 = off)"),
 )
 
 
