@@ -174,3 +174,170 @@ def test_config_set_checks_names():
     cfg.set("*", "gate_m", 1.0)
     assert cfg.params("Car").gate_m == 1.0 and cfg.params("Van").gate_m == 1.0
     assert isinstance(ClassParams().min_hits, int)
+
+
+# ------------------------------------------------------------------- issue 21: identity and velocity
+def boxed(x, z, ry=0.0, f=721.5, cx=609.6, cy=172.9, h=1.5, y=1.65):
+    """A car with a left-image box from a pinhole camera (KITTI's intrinsics): width 1.7 m."""
+    u0, u1 = cx + f * (x - 0.85) / z, cx + f * (x + 0.85) / z
+    v0, v1 = cy + f * (y - h) / z, cy + f * y / z
+    o = car(x, z, ry, y=y)
+    o.box_left = np.array([u0, v0, u1, v1])
+    return o
+
+
+def _ids(tr, frames, t0=0.0):
+    out = []
+    for k, dets in enumerate(frames):
+        out.append([o.track_id for o in tr.update(dets, t0 + 0.1 * k)])
+    return out
+
+
+def test_car_missed_for_three_frames_keeps_its_id():
+    frames = [[boxed(1.0, 20.0 + 0.5 * k)] if k not in (8, 9, 10) else [] for k in range(20)]
+    ids = _ids(Tracker(), frames)
+    assert [len(i) for i in ids[8:11]] == [0, 0, 0]
+    assert len({i for f in ids for i in f}) == 1
+
+
+def test_depth_outliers_keep_the_id():
+    """A far car whose stereo depth fails by 20 m for three frames while its image box stays
+    right: the box-only (third) stage keeps its id, and the outliers do not move the track.
+    Without that stage a new track is born on the outliers and published."""
+    frames = [[boxed(-2.0, 50.0)] for _ in range(25)]
+    for k in (10, 11, 12):
+        o = frames[k][0]
+        frames[k] = [car(-2.0 * 30.0 / 50.0, 30.0)]              # on the same ray, 20 m short
+        frames[k][0].box_left = o.box_left
+    tr = Tracker()
+    ids = _ids(tr, frames)
+    assert len({i for f in ids for i in f}) == 1 and all(len(f) == 1 for f in ids[1:])
+    assert len(tr) == 1 and tr.tracks()[0].location[2] == pytest.approx(50.0, abs=1.0)
+    cfg = TrackerConfig()
+    cfg.set("Car", "outlier_iou", 0.0)
+    assert len({i for f in _ids(Tracker(cfg), frames) for i in f}) == 2
+
+
+def test_recovery_stage_finds_a_track_whose_depth_jumps():
+    """The measured depth of a far parked car jumps by 9 m and stays there (the stereo bias
+    changes): outside both first-stage gates, the recovery stage (image box overlap, widened
+    gates) keeps the id and the track follows the new depth."""
+    frames = [[boxed(1.5, 45.0 if k < 12 else 36.0)] for k in range(30)]
+    for k in range(12, 30):                                      # the box stays where it was
+        frames[k][0].box_left = frames[0][0].box_left
+    cfg = TrackerConfig()
+    cfg.set("Car", "outlier_iou", 0.0)                           # the recovery stage alone
+    cfg.set("Car", "merge_iou", 0.0)
+    tr = Tracker(cfg)
+    ids = _ids(tr, frames)
+    assert len({i for f in ids for i in f}) == 1
+    assert tr.tracks()[0].location[2] == pytest.approx(36.0, abs=3.0)          # follows the new depth
+    cfg.set("Car", "recover_iou", 0.0)
+    assert len({i for f in _ids(Tracker(cfg), frames) for i in f}) == 2
+
+
+def _outlier_frames(n_out: int, then_z: float):
+    """A car at 50 m whose depth fails to 30 m (same ray, same box) on frames 10 .. 9 + n_out,
+    measured at ``then_z`` afterwards (its box unchanged throughout)."""
+    frames = [[boxed(-2.0, 50.0)] for _ in range(25)]
+    box = frames[0][0].box_left
+    for k in range(10, 25):
+        z = 30.0 if k < 10 + n_out else then_z
+        frames[k] = [car(-2.0 * z / 50.0, z)]
+        frames[k][0].box_left = box
+    return frames
+
+
+def test_duplicate_track_is_merged_into_the_older_one():
+    """Depth outliers on two frames (the box-only stage off) start a second track on the car,
+    confirmed; once the depth is right again the first track takes the detection and the second,
+    left coasting with its box on the car, is a duplicate: deleted."""
+    cfg = TrackerConfig()
+    cfg.set("Car", "outlier_iou", 0.0)
+    tr = Tracker(cfg)
+    ids = _ids(tr, _outlier_frames(2, 50.0))
+    assert ids[11] == [2] and all(f == [1] for f in ids[12:]) and len(tr) == 1
+    cfg.set("Car", "merge_iou", 0.0)                             # without the merge: two tracks live on
+    tr = Tracker(cfg)
+    _ids(tr, _outlier_frames(2, 50.0)[:16])
+    assert len(tr) == 2
+
+
+def _parked_and_moving(cfg=None):
+    """Published speeds (frames 20-39) of a car parked 75 m ahead of a rig driving 8 m/s (its
+    depth noisy by 1.5 m, correlated 0.7 from frame to frame, as the detector's is) and of a
+    car driving with the rig 20 m ahead (8 m/s over ground)."""
+    rng = np.random.default_rng(5)
+    tr = Tracker(cfg)
+    bias = 0.0
+    parked, moving = [], []
+    for k in range(40):
+        T = np.eye(4)
+        T[2, 3] = 0.8 * k
+        bias = 0.7 * bias + rng.normal(0, 1.5 * np.sqrt(1 - 0.49))
+        dets = [boxed(3.0, 75.0 - 0.8 * k + bias), boxed(-3.0, 20.0 + rng.normal(0, 0.2))]
+        for o in tr.update(dets, 0.1 * k, T):
+            if k >= 20:
+                (parked if o.location[0] > 0 else moving).append(o.speed)
+    return np.array(parked), np.array(moving)
+
+
+def test_parked_car_far_away_reports_zero_speed():
+    """The parked car's velocity stays within still_sigma (2) standard deviations of zero: it
+    is published as 0 in most frames, median under 0.2 m/s; the moving car keeps its velocity.
+    Without the test (still_sigma 0) the depth noise shows as speed."""
+    parked, moving = _parked_and_moving()
+    assert len(parked) == 20 and np.median(parked) < 0.2 and np.mean(parked == 0.0) > 0.5
+    assert np.median(moving) == pytest.approx(8.0, abs=0.5) and np.all(moving > 0)
+    cfg = TrackerConfig()
+    cfg.set("Car", "still_sigma", 0.0)
+    parked, _ = _parked_and_moving(cfg)
+    assert np.median(parked) > 0.2 and np.all(parked > 0)
+
+
+def test_measurement_noise_lies_along_the_viewing_ray():
+    """R's position block: range std sigma_depth_m + sigma_depth_per_m2 z^2 (over cos of the ray
+    angle) along the ray through the detection, sigma_lateral_m across it."""
+    tr = Tracker()
+    _, tab = tr._param_table(["Car"])
+    p = ClassParams()
+    loc = np.array([[10.0, 1.6, 10.0]])                           # 45 degrees right
+    R = tr._meas_noise(tab[[0]], loc, np.eye(2))[0, :2, :2]
+    ray = np.array([1.0, 1.0]) / np.sqrt(2)
+    across = np.array([1.0, -1.0]) / np.sqrt(2)
+    sd = (p.sigma_depth_m + p.sigma_depth_per_m2 * 100.0) * np.sqrt(2)
+    assert ray @ R @ ray == pytest.approx(sd ** 2)
+    assert across @ R @ across == pytest.approx(p.sigma_lateral_m ** 2)
+    assert ray @ R @ across == pytest.approx(0.0, abs=1e-12)
+
+
+def test_tentative_track_survives_a_miss_when_allowed():
+    frames = [[boxed(0.0, 20.0)], [], [boxed(0.0, 20.0)], [boxed(0.0, 20.0)]]
+    assert [len(f) for f in _ids(Tracker(), frames)] == [0, 0, 0, 1]      # dies at its miss, re-born
+    cfg = TrackerConfig()
+    cfg.set("Car", "tentative_max_misses", 1)
+    assert [len(f) for f in _ids(Tracker(cfg), frames)] == [0, 0, 1, 1]  # 2nd hit after the miss
+
+
+def test_neighbours_in_a_parked_row_keep_their_ids():
+    """A row of parked cars 8 m apart on the right, passed by the rig at 5 m/s, depth noise as
+    stereo (0.0008 z^2 m), each car missed now and then (15 %): every car keeps one id."""
+    rng = np.random.default_rng(2)
+    world_z = np.array([14.0, 22.0, 30.0, 38.0, 46.0])
+    tr = Tracker()
+    seen: dict[int, set] = {}
+    for k in range(30):
+        T = np.eye(4)
+        T[2, 3] = 0.5 * k
+        dets = []
+        for j, wz in enumerate(world_z):
+            z = wz - T[2, 3]
+            if rng.random() < 0.15 or z < 5:
+                continue
+            o = boxed(3.5, z)
+            o.location = np.array([3.5 + rng.normal(0, 0.1), 1.65, z + rng.normal(0, 0.2 + 0.0008 * z * z)])
+            o.gt = j
+            dets.append(o)
+        for o in tr.update(dets, 0.1 * k, T):
+            seen.setdefault(o.detection.gt, set()).add(o.track_id)
+    assert len(seen) == 5 and all(len(v) == 1 for v in seen.values()), seen
