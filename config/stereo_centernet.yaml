@@ -88,7 +88,7 @@
     # Car Mahalanobis gate in innovation standard deviations (0 = off).
     track_car_gate_sigma: 5.0
     # Car white-acceleration noise density of x and z (m^2/s^3).
-    track_car_q_pos: 0.25
+    track_car_q_pos: 0.5
     # Car white-acceleration noise density of yaw (rad^2/s^3).
     track_car_q_yaw: 1.0
     # Missed frames a tentative Car track survives (0: dies at its first miss).

@@ -85,7 +85,7 @@ TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
 class ClassParams:
     """Tracker thresholds of one class (units in the names; frames = detector frames)."""
 
-    q_pos: float = 0.25                  # white-acceleration density of x and z, m^2/s^3
+    q_pos: float = 0.5                   # white-acceleration density of x and z, m^2/s^3
     q_yaw: float = 1.0                   # ... of yaw, rad^2/s^3
     sigma_lateral_m: float = 0.25        # measurement std across the viewing direction (camera x), m
     sigma_depth_m: float = 0.2           # measurement std of depth at 0 m, m ...
