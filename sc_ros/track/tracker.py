@@ -264,10 +264,9 @@ class Tracker:
         ray, ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range, ``sigma_lateral_m`` across it),
         then rotated by the x-z block ``R2`` of the camera-to-tracking rotation. ``par``: (N, F)
         parameter rows (``_param_table``); ``loc_cam`` (N, 3) camera-frame locations."""
-        x, z = loc_cam[:, 0], np.maximum(loc_cam[:, 2], 0.0)
-        rng = np.hypot(x, z)
-        c, s = np.where(rng > 1e-6, z / np.maximum(rng, 1e-6), 1.0), np.where(rng > 1e-6, x / np.maximum(rng, 1e-6),
-                                                                                  0.0)
+        x, z = loc_cam[:, 0], np.maximum(loc_cam[:, 2], 1e-3)
+        rng = np.sqrt(x * x + z * z)
+        c, s = z / rng, x / rng                               # the ray's direction cosines (z, x)
         # range std: the depth std (a function of z) scaled from depth to range along the ray
         sd = (par[:, _F["sigma_depth_m"]] + par[:, _F["sigma_depth_per_m2"]] * z * z) / np.maximum(c, 0.2)
         sl = par[:, _F["sigma_lateral_m"]]
@@ -329,14 +328,14 @@ class Tracker:
         if cost.size == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         fin = np.isfinite(cost)
-        rows, cols = np.nonzero(fin.any(1))[0], np.nonzero(fin.any(0))[0]
-        if len(rows) == 0:
-            return rows, cols
-        sub = cost[np.ix_(rows, cols)]
-        big = 1e6 + 10.0 * float(np.max(sub[np.isfinite(sub)]))
-        r, k = linear_sum_assignment(np.where(np.isfinite(sub), sub, big))
-        ok = np.isfinite(sub[r, k])
-        return rows[r[ok]], cols[k[ok]]
+        if not fin.any():
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        # a forbidden pair costs more than any set of allowed ones: the assignment keeps as many
+        # allowed pairs as there can be, then the least total cost; forbidden ones are dropped
+        big = (float(np.max(cost, where=fin, initial=0.0)) + 1.0) * (min(cost.shape) + 1)
+        r, k = linear_sum_assignment(np.where(fin, cost, big))
+        ok = fin[r, k]
+        return r[ok], k[ok]
 
     # ----------------------------------------------------------------- the step
     def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
@@ -350,7 +349,7 @@ class Tracker:
         self.last_stamp, self._posed = stamp, posed
         T = self._frame(pose)
         Rc, tc = T[:3, :3], T[:3, 3]
-        R2 = Rc[np.ix_([0, 2], [0, 2])]
+        R2 = Rc[::2, ::2]                                             # x-z block
         min_score = self.config.min_score
         objs = [o for o in objects if float(o.score) >= min_score]
         n = len(objs)
