@@ -1,8 +1,9 @@
 """3D multi-object tracking of detector output (numpy + scipy only; no ROS, no torch).
 
 ``Tracker`` (tracker.py): per class, a constant-velocity Kalman filter on the ground plane
-(kalman.py) and Hungarian association on bird's-eye-view centre distance; camera frame, or an
-odometry-compensated frame when ego poses are given.
+(kalman.py) and Hungarian association on bird's-eye-view centre distance and left-image box
+overlap (gates, then track recovery, then depth outliers; duplicate tracks merged); camera
+frame, or an odometry-compensated frame when ego poses are given.
 """
 
 from sc_ros.track.tracker import (
