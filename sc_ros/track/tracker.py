@@ -1,5 +1,6 @@
 """Multi-object 3D tracker: per class, a constant-velocity Kalman filter on the ground plane and
-Hungarian association on bird's-eye-view centre distance (numpy + scipy, no ROS, no torch).
+Hungarian association on bird's-eye-view centre distance and left-image box overlap (numpy +
+scipy, no ROS, no torch).
 
 Frames. Detections come in the left rectified camera frame (x right, y down, z forward,
 metres; KITTI bottom-centre locations, ``rotation_y`` about the camera y axis). Without ego
@@ -15,21 +16,48 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
 
 - birth: every detection that matches no track starts a *tentative* track; it becomes
   *confirmed* (published, and given its id) on its ``min_hits``-th matched frame. A tentative
-  track that misses a frame is deleted (one false detection makes no track).
+  track that misses more than ``tentative_max_misses`` consecutive frames (default 0: its first
+  miss) is deleted (one false detection makes no track).
 - death: a confirmed track is kept, coasting on its prediction, through up to ``max_misses``
   consecutive frames without a match and deleted at the next miss.
+- duplicates: a track left unmatched whose last left-image box overlaps a matched detection's box
+  by ``merge_iou`` or more (within the widened gates of the recovery stage) follows the same
+  object as that detection's track: of the two, the one with more hits keeps the detection (and
+  its id), the other is deleted.
 - ids are positive integers, unique over the tracker's life (a reset does not reuse them).
 
-Association, per class: pairs are gated on the ground-plane distance (metres) between a track's
-predicted centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the
-detection's camera z, because stereo depth error grows with it); the cost of a gated pair is
-that distance over the gate (with ``gate_sigma`` > 0: the pair must also lie within ``gate_sigma``
-innovation standard deviations, ``S = P_xz + R_xz``, and the cost is that Mahalanobis distance over
-``gate_sigma``: a young or coasting track, whose velocity is uncertain, gets a wide gate, a settled
-one a tight gate) plus ``iou_weight * (1 - IoU)`` of the detection's left-image box
-with the track's last matched box (the image plane separates neighbours that stereo depth
-noise, mostly along the viewing ray, does not: parked rows); the Hungarian method
-(``scipy.optimize.linear_sum_assignment``) picks the assignment of least total cost.
+Association, all classes at once (a pair of different classes is never allowed), in three stages:
+
+1. gates: pairs are gated on the ground-plane distance (metres) between a track's predicted
+   centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the detection's
+   camera z, because stereo depth error grows with it), and (``gate_sigma`` > 0) on the
+   Mahalanobis distance, at ``gate_sigma`` innovation standard deviations (``S = P_xz + R_xz``: a
+   young or coasting track, whose velocity is uncertain, gets a wide gate, a settled one a tight
+   gate). The cost of a gated pair is that Mahalanobis distance over ``gate_sigma`` (the metric
+   distance over the gate where ``gate_sigma`` = 0) plus ``iou_weight * (1 - IoU)`` of the
+   detection's left-image box with the track's last matched box (the image plane separates
+   neighbours that stereo depth noise, mostly along the viewing ray, does not: parked rows); the
+   Hungarian method (``scipy.optimize.linear_sum_assignment``) picks the assignment of least
+   total cost.
+2. recovery: the detections and tracks left over, with both gates widened by
+   ``recover_gate_scale``, and only pairs whose boxes overlap by ``recover_iou`` or more (a track
+   whose prediction drifted, e.g. a velocity thrown off by depth noise, is found again by its
+   image box instead of being re-born under a new id).
+3. depth outliers: a detection still left over whose box overlaps a *confirmed* track's last box
+   by ``outlier_iou`` or more, at any 3D distance, is that track seen with a wrong depth (the
+   stereo depth of small, far or occluded cars fails by 10-30 m now and then while its image box
+   stays right): it is matched (the track keeps its id and counts a hit) but its 3D position is
+   not used in the filter.
+
+Measurement noise (stereo): the position error of a detection is an ellipse aligned with the
+viewing ray: ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range (the stereo law
+``sigma_z = z^2 sigma_d / (f b)``, scaled from depth to range along the ray) and
+``sigma_lateral_m`` across it.
+
+Velocity output: a track's velocity that lies within ``still_sigma`` standard deviations of zero
+(Mahalanobis distance with its covariance ``P_v``) is published as zero: the data do not show the
+object moving (parked cars, whose apparent motion is stereo depth noise). The filter state keeps
+the estimate.
 
 Yaw: a flip of the measured yaw by pi (front/back confusion) is not motion: each measured yaw
 is unwrapped to the nearest of ``theta + k pi`` around the predicted yaw before the update, so
@@ -48,7 +76,6 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sc_ros.geometry.iou import iou_2d
 from sc_ros.track import kalman as kf
 
 TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
@@ -58,7 +85,7 @@ TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
 class ClassParams:
     """Tracker thresholds of one class (units in the names; frames = detector frames)."""
 
-    q_pos: float = 0.25                  # white-acceleration density of x and z, m^2/s^3
+    q_pos: float = 0.5                   # white-acceleration density of x and z, m^2/s^3
     q_yaw: float = 1.0                   # ... of yaw, rad^2/s^3
     sigma_lateral_m: float = 0.25        # measurement std across the viewing direction (camera x), m
     sigma_depth_m: float = 0.2           # measurement std of depth at 0 m, m ...
@@ -74,7 +101,12 @@ class ClassParams:
     iou_weight: float = 1.0              # weight of (1 - 2D IoU with the track's last left box) in the cost
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
-
+    tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
+    recover_iou: float = 0.3             # 2nd stage (recovery): min 2D IoU with the track's last box (0 = off) ...
+    recover_gate_scale: float = 2.0      # ... with both gates widened by this factor
+    outlier_iou: float = 0.5             # 3rd stage (depth outlier): min IoU with a confirmed track's box (0 = off)
+    merge_iou: float = 0.5               # min IoU of a coasting track's last box with a matched detection (0 = off)
+    still_sigma: float = 2.0             # a velocity within this many stds of 0 is published as 0 (0 = off)
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
@@ -109,6 +141,8 @@ class TrackerConfig:
 
 
 CLASS_PARAM_NAMES = tuple(f.name for f in fields(ClassParams))
+_F = {name: k for k, name in enumerate(CLASS_PARAM_NAMES)}     # column of each field in a parameter table
+_NO_BOX = np.zeros(4)
 
 
 @dataclass
@@ -142,8 +176,8 @@ class Track:
 
 def _yaw_to_frame(R: np.ndarray, ry: np.ndarray) -> np.ndarray:
     """KITTI yaw (about y) of headings ``ry`` after rotating them by ``R`` (3, 3)."""
-    h = np.stack([np.cos(ry), np.zeros_like(ry), -np.sin(ry)], axis=-1) @ R.T
-    return np.arctan2(-h[..., 2], h[..., 0])
+    c, s = np.cos(ry), np.sin(ry)                     # heading (c, 0, -s); rotated: R @ heading
+    return np.arctan2(R[2, 2] * s - R[2, 0] * c, R[0, 0] * c - R[0, 2] * s)
 
 
 def _wrap(a):
@@ -158,6 +192,7 @@ class Tracker:
     def __init__(self, config: TrackerConfig | None = None):
         self.config = config or TrackerConfig()
         self._next_id = 1
+        self._ptab = None
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -174,6 +209,7 @@ class Tracker:
         self.score = np.zeros(0)
         self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
+        self._cls_idx = np.zeros(0, np.int64)    # row of each track's class in the parameter table
         self.last_stamp: float | None = None
         self._T0_inv: np.ndarray | None = None
         self._posed: bool | None = None
@@ -192,6 +228,7 @@ class Tracker:
 
     def _keep(self, m: np.ndarray) -> None:
         self.x, self.P, self.ids, self.hits = self.x[m], self.P[m], self.ids[m], self.hits[m]
+        self._cls_idx = self._cls_idx[m]
         self.misses, self.y, self.dims, self.score, self.vote = (self.misses[m], self.y[m], self.dims[m],
                                                                  self.score[m], self.vote[m])
         self.box = self.box[m]
@@ -209,18 +246,96 @@ class Tracker:
             self._T0_inv = np.linalg.inv(pose)
         return self._T0_inv @ pose
 
-    def _meas_noise(self, params: list[ClassParams], depth: np.ndarray, R2: np.ndarray) -> np.ndarray:
-        """Measurement covariances (N, 3, 3) in the tracking frame: camera x and z stds rotated
-        by the x-z block ``R2`` of the camera-to-tracking rotation."""
-        lat = np.array([p.sigma_lateral_m for p in params])
-        dep = np.array([p.sigma_depth_m + p.sigma_depth_per_m2 * d * d for p, d in zip(params, depth)])
-        yaw = np.array([p.sigma_yaw_rad for p in params])
-        C = np.zeros((len(params), 2, 2))
-        C[:, 0, 0], C[:, 1, 1] = lat ** 2, dep ** 2
-        R = np.zeros((len(params), 3, 3))
-        R[:, :2, :2] = R2[None] @ C @ R2.T[None]
-        R[:, 2, 2] = yaw ** 2
+    def _param_table(self, classes: list[str]) -> tuple[dict[str, int], np.ndarray]:
+        """(class -> row, (C, F) float table of every ``ClassParams`` field) for ``classes``;
+        cached while the config's values do not change."""
+        cfg = self.config
+        key = tuple(classes)
+        vals = tuple(tuple(getattr(cfg.params(c), f) for f in CLASS_PARAM_NAMES) for c in classes)
+        if self._ptab is None or self._ptab[0] != key or self._ptab[1] != vals:
+            self._ptab = (key, vals, {c: k for k, c in enumerate(classes)}, np.array(vals, np.float64).reshape(
+                len(classes), len(CLASS_PARAM_NAMES)))
+        return self._ptab[2], self._ptab[3]
+
+    @staticmethod
+    def _meas_noise(par: np.ndarray, loc_cam: np.ndarray, R2: np.ndarray) -> np.ndarray:
+        """Measurement covariances (N, 3, 3) in the tracking frame. In the camera's x-z plane the
+        position error is an ellipse aligned with the viewing ray (stereo: depth error along the
+        ray, ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range, ``sigma_lateral_m`` across it),
+        then rotated by the x-z block ``R2`` of the camera-to-tracking rotation. ``par``: (N, F)
+        parameter rows (``_param_table``); ``loc_cam`` (N, 3) camera-frame locations."""
+        x, z = loc_cam[:, 0], np.maximum(loc_cam[:, 2], 1e-3)
+        rng = np.sqrt(x * x + z * z)
+        c, s = z / rng, x / rng                               # the ray's direction cosines (z, x)
+        # range std: the depth std (a function of z) scaled from depth to range along the ray
+        sd = (par[:, _F["sigma_depth_m"]] + par[:, _F["sigma_depth_per_m2"]] * z * z) / np.maximum(c, 0.2)
+        sl = par[:, _F["sigma_lateral_m"]]
+        # ray direction in camera (x, z): (s, c), across it: (c, -s); u, v: both in tracking (x, z)
+        u0, u1 = R2[0, 0] * s + R2[0, 1] * c, R2[1, 0] * s + R2[1, 1] * c
+        v0, v1 = R2[0, 0] * c - R2[0, 1] * s, R2[1, 0] * c - R2[1, 1] * s
+        sd2, sl2 = sd * sd, sl * sl
+        R = np.zeros((len(par), 3, 3))
+        R[:, 0, 0] = sd2 * u0 * u0 + sl2 * v0 * v0
+        R[:, 0, 1] = R[:, 1, 0] = sd2 * u0 * u1 + sl2 * v0 * v1
+        R[:, 1, 1] = sd2 * u1 * u1 + sl2 * v1 * v1
+        R[:, 2, 2] = par[:, _F["sigma_yaw_rad"]] ** 2
         return R
+
+    def _pair_terms(self, z, Rm, loc_cam, box, dcls, dpar):
+        """Every detection against every track, (D, T) arrays: ground-plane distance over the
+        metric gate ``d_gate``, squared Mahalanobis distance ``m2`` (S = P + R in x, z), 2D IoU
+        with the track's last box ``iou``, same class ``same``."""
+        r0 = z[:, 0][:, None] - self.x[:, 0]
+        r1 = z[:, 1][:, None] - self.x[:, 1]
+        gate = dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
+        d_gate = np.sqrt(r0 * r0 + r1 * r1) / gate[:, None]
+        S00 = self.P[:, 0, 0] + Rm[:, 0, 0][:, None]             # S = P + R (x, z)
+        S01 = self.P[:, 0, 1] + Rm[:, 0, 1][:, None]
+        S11 = self.P[:, 1, 1] + Rm[:, 1, 1][:, None]
+        m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
+        tb = self.box
+        w = np.minimum(box[:, 2][:, None], tb[:, 2]) - np.maximum(box[:, 0][:, None], tb[:, 0])
+        h = np.minimum(box[:, 3][:, None], tb[:, 3]) - np.maximum(box[:, 1][:, None], tb[:, 1])
+        inter = np.maximum(w, 0.0) * np.maximum(h, 0.0)
+        union = ((box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1]))[:, None] + (tb[:, 2] - tb[:, 0]) * (
+            tb[:, 3] - tb[:, 1]) - inter
+        iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+        return {"d_gate": d_gate, "m2": m2, "iou": iou, "same": dcls[:, None] == self._cls_idx}
+
+    @staticmethod
+    def _cost(terms, dpar, di, ti, widen: bool) -> np.ndarray:
+        """Association cost (len(di), len(ti)) of detections ``di`` vs tracks ``ti`` (inf: not
+        allowed): the Mahalanobis distance in gate units (or the metric distance where
+        gate_sigma = 0) plus ``iou_weight * (1 - IoU)``; ``widen``: both gates times
+        ``recover_gate_scale`` (the second stage)."""
+        if di is None:                                   # every detection and track
+            dg, m2, iou, same, par = terms["d_gate"], terms["m2"], terms["iou"], terms["same"], dpar
+        else:
+            ix = np.ix_(di, ti)
+            dg, m2, iou, same, par = terms["d_gate"][ix], terms["m2"][ix], terms["iou"][ix], terms["same"][ix], dpar[di]
+        sc = par[:, _F["recover_gate_scale"]][:, None] if widen else 1.0
+        gs = par[:, _F["gate_sigma"]][:, None]
+        m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0) / sc
+        dg = dg / sc
+        ok = same & (dg <= 1.0) & (m <= 1.0)
+        dist = np.where((par[:, _F["gate_sigma"]] > 0)[:, None], m, dg)
+        cost = dist + par[:, _F["iou_weight"]][:, None] * (1.0 - iou)
+        return np.where(ok, cost, np.inf)
+
+    @staticmethod
+    def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Least-cost assignment of the allowed (finite) pairs of ``cost``: (rows, cols)."""
+        if cost.size == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        fin = np.isfinite(cost)
+        if not fin.any():
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        # a forbidden pair costs more than any set of allowed ones: the assignment keeps as many
+        # allowed pairs as there can be, then the least total cost; forbidden ones are dropped
+        big = (float(np.max(cost, where=fin, initial=0.0)) + 1.0) * (min(cost.shape) + 1)
+        r, k = linear_sum_assignment(np.where(fin, cost, big))
+        ok = fin[r, k]
+        return r[ok], k[ok]
 
     # ----------------------------------------------------------------- the step
     def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
@@ -234,60 +349,106 @@ class Tracker:
         self.last_stamp, self._posed = stamp, posed
         T = self._frame(pose)
         Rc, tc = T[:3, :3], T[:3, 3]
-        R2 = Rc[np.ix_([0, 2], [0, 2])]
-        cfg = self.config
-        objs = [o for o in objects if float(o.score) >= cfg.min_score]
-        pm = {c: cfg.params(c) for c in set(self.cls) | {o.cls for o in objs}}   # class -> params, this frame
+        R2 = Rc[::2, ::2]                                             # x-z block
+        min_score = self.config.min_score
+        objs = [o for o in objects if float(o.score) >= min_score]
+        n = len(objs)
+        dcls_names = [o.cls for o in objs]
+        classes = sorted(set(self.cls) | set(dcls_names))
+        cidx, tab = self._param_table(classes)
+        self._cls_idx = np.array([cidx[c] for c in self.cls], np.int64)
+        tpar = tab[self._cls_idx]                                     # (T, F) rows of the tracks
 
         # Predict every track to this stamp.
         if len(self) and dt > 0:
-            par = [pm[c] for c in self.cls]
-            self.x, self.P = kf.predict(self.x, self.P, dt, np.array([p.q_pos for p in par]),
-                                        np.array([p.q_yaw for p in par]))
+            self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
 
         # Detections in the tracking frame.
-        n = len(objs)
+        dcls = np.array([cidx[c] for c in dcls_names], np.int64)
+        dpar = tab[dcls]
         loc_cam = np.array([o.location for o in objs], np.float64).reshape(n, 3)
         loc = loc_cam @ Rc.T + tc
         yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
-        z = np.stack([loc[:, 0], loc[:, 2], yaw], axis=1) if n else np.zeros((0, 3))
-        dpar = [pm[o.cls] for o in objs]
-        box = np.array([getattr(o, "box_left", np.zeros(4)) for o in objs], np.float64).reshape(n, 4)
-        Rm = self._meas_noise(dpar, loc_cam[:, 2], R2) if n else np.zeros((0, 3, 3))
+        z = np.empty((n, 3))
+        z[:, 0], z[:, 1], z[:, 2] = loc[:, 0], loc[:, 2], yaw
+        box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
+        score = np.array([float(o.score) for o in objs], np.float64)
+        dims = np.array([o.dims for o in objs], np.float64).reshape(n, 3)
+        Rm = self._meas_noise(dpar, loc_cam, R2)
 
-        # Associate per class.
+        # Associate: every class at once (pairs of different classes are not allowed). First
+        # stage: the gates; second stage (track recovery): the detections and tracks left over,
+        # with both gates widened by recover_gate_scale, pairs whose left boxes overlap the
+        # track's last box by recover_iou or more.
         det_track = np.full(n, -1, np.int64)
-        for c in sorted({o.cls for o in objs}):
-            di = np.array([k for k, o in enumerate(objs) if o.cls == c], np.int64)
-            ti = np.array([k for k, tc_ in enumerate(self.cls) if tc_ == c], np.int64)
-            if len(ti) == 0:
-                continue
-            p = pm[c]
-            d = np.hypot(z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None])
-            gate = (p.gate_m + p.gate_per_m * np.maximum(loc_cam[di, 2], 0.0))[:, None]
-            ok_pair = d <= gate
-            cost = d / gate
-            if p.gate_sigma > 0:                        # Mahalanobis distance with S = P + R (x, z)
-                S = self.P[ti][None, :, :2, :2] + Rm[di][:, None, :2, :2]          # (D, T, 2, 2)
-                r = np.stack([z[di, 0][:, None] - self.x[ti, 0][None], z[di, 1][:, None] - self.x[ti, 1][None]], -1)
-                det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
-                m2 = (S[..., 1, 1] * r[..., 0] ** 2 - 2 * S[..., 0, 1] * r[..., 0] * r[..., 1]
-                      + S[..., 0, 0] * r[..., 1] ** 2) / det
-                ok_pair &= m2 <= p.gate_sigma ** 2
-                cost = np.sqrt(m2) / p.gate_sigma
-            if p.iou_weight > 0:                        # image-plane overlap with the track's last box
-                cost = cost + p.iou_weight * (1.0 - iou_2d(box[di], self.box[ti]))
-            cost = np.where(ok_pair, cost, 1e9)
-            r, k = linear_sum_assignment(cost)
-            ok = cost[r, k] < 1e9
-            det_track[di[r[ok]]] = ti[k[ok]]
+        box_only = np.zeros(n, bool)                  # matched on the image box alone (depth outlier)
+        nt = len(self)
+        if n and nt:
+            terms = self._pair_terms(z, Rm, loc_cam, box, dcls, dpar)
+            iou = terms["iou"]
+            r, k = self._assign(self._cost(terms, dpar, None, None, False))
+            det_track[r] = k
+            rec = dpar[:, _F["recover_iou"]] > 0
+            free_d = np.nonzero((det_track < 0) & rec)[0]
+            if len(free_d):
+                taken = np.zeros(nt, bool)
+                taken[det_track[det_track >= 0]] = True
+                free_t = np.nonzero(~taken)[0]
+                if len(free_t):
+                    c2 = self._cost(terms, dpar, free_d, free_t, True)
+                    c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
+                    r, k = self._assign(c2)
+                    det_track[free_d[r]] = free_t[k]
+            # Third stage (depth outliers): a detection left over whose left box overlaps a
+            # confirmed track's last box by outlier_iou or more, at any 3D distance, is that
+            # track seen with a wrong depth: matched, but its 3D position is not used.
+            free_d = np.nonzero((det_track < 0) & (dpar[:, _F["outlier_iou"]] > 0))[0]
+            if len(free_d):
+                taken = np.zeros(nt, bool)
+                taken[det_track[det_track >= 0]] = True
+                free_t = np.nonzero(~taken & (self.hits >= tpar[:, _F["min_hits"]]))[0]
+                if len(free_t):
+                    io = iou[np.ix_(free_d, free_t)]
+                    ok = (io >= dpar[free_d, _F["outlier_iou"]][:, None]) & (
+                        dcls[free_d][:, None] == self._cls_idx[free_t][None])
+                    r, k = self._assign(np.where(ok, 1.0 - io, np.inf))
+                    det_track[free_d[r]] = free_t[k]
+                    box_only[free_d[r]] = True
+
+        # Duplicates: an unmatched track whose last box overlaps a matched detection's box by
+        # merge_iou or more, within the widened gates, is the same object as that detection's
+        # track; the one with more hits keeps the detection and the other is deleted.
+        dup = np.zeros(nt, bool)
+        if n and nt:
+            md = np.nonzero((det_track >= 0) & (dpar[:, _F["merge_iou"]] > 0))[0]
+            taken = np.zeros(nt, bool)
+            taken[det_track[det_track >= 0]] = True
+            un = np.nonzero(~taken)[0]
+            if len(md) and len(un):
+                c3, io = self._cost(terms, dpar, md, un, True), iou[np.ix_(md, un)]
+                cand = np.isfinite(c3) & (io >= dpar[md, _F["merge_iou"]][:, None])
+                if cand.any():
+                    a, b = np.nonzero(cand)
+                    used_d, used_u = set(), set()
+                    for k in np.argsort(-io[a, b], kind="stable"):
+                        d, u = md[a[k]], un[b[k]]
+                        if d in used_d or u in used_u:
+                            continue
+                        used_d.add(d)
+                        used_u.add(u)
+                        t = det_track[d]
+                        if self.hits[u] > self.hits[t]:
+                            det_track[d], dup[t] = u, True
+                        else:
+                            dup[u] = True
 
         # Update matched tracks.
         matched = det_track >= 0
-        track_det = np.full(len(self), -1, np.int64)
+        track_det = np.full(nt, -1, np.int64)
         track_det[det_track[matched]] = np.nonzero(matched)[0]
         if matched.any():
-            ti, di = det_track[matched], np.nonzero(matched)[0]
+            di = np.nonzero(matched & ~box_only)[0]
+            ti = det_track[di]
             zm = z[di].copy()
             pred_yaw = self.x[ti, 2]
             # Unwrap the measured yaw to the nearest of yaw + k pi around the prediction.
@@ -296,27 +457,29 @@ class Tracker:
             agrees = np.abs(_wrap(diff)) <= np.pi / 2
             zm[:, 2] = pred_yaw + half
             self.x[ti], self.P[ti] = kf.update(self.x[ti], self.P[ti], zm, Rm[di])
-            decay = np.array([dpar[d].flip_vote_decay for d in di])
-            a = np.array([dpar[d].dims_alpha for d in di])
+            decay = dpar[di, _F["flip_vote_decay"]]
+            a = dpar[di, _F["dims_alpha"]]
             vote = decay * self.vote[ti] + np.where(agrees, 1.0, -1.0)
             flip = vote < 0                             # the measurements point the other way
             self.x[ti[flip], 2] += np.pi
             self.vote[ti] = np.abs(vote)
-            dims = np.array([objs[d].dims for d in di], np.float64).reshape(-1, 3)
-            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims
+            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims[di]
             self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
-            self.score[ti] = [float(objs[d].score) for d in di]
+            di = np.nonzero(matched)[0]
+            ti = det_track[di]
+            self.score[ti] = score[di]
             self.box[ti] = box[di]
             self.hits[ti] += 1
             self.misses[ti] = 0
 
-        # Misses: tentative tracks die at once, confirmed ones after max_misses.
-        if len(self):
+        # Misses: a tentative track survives tentative_max_misses consecutive misses, a
+        # confirmed one max_misses.
+        if nt:
             unmatched = track_det < 0
             self.misses[unmatched] += 1
-            maxm = np.array([pm[c].max_misses for c in self.cls], np.int64)
-            conf = self._confirmed_mask(pm)
-            dead = unmatched & ((~conf) | (self.misses > maxm))
+            conf = self.hits >= tpar[:, _F["min_hits"]]
+            maxm = np.where(conf, tpar[:, _F["max_misses"]], tpar[:, _F["tentative_max_misses"]])
+            dead = unmatched & ((self.misses > maxm) | dup)
             if dead.any():
                 keep = ~dead
                 track_det = track_det[keep]
@@ -325,23 +488,24 @@ class Tracker:
         # Births.
         new = np.nonzero(~matched)[0]
         if len(new):
-            x0, P0 = kf.initial_state(z[new], Rm[new], np.array([dpar[k].init_vel_sigma_mps for k in new]),
-                                      np.array([dpar[k].init_yaw_rate_sigma for k in new]))
+            x0, P0 = kf.initial_state(z[new], Rm[new], dpar[new, _F["init_vel_sigma_mps"]],
+                                      dpar[new, _F["init_yaw_rate_sigma"]])
             self.x = np.concatenate([self.x, x0])
             self.P = np.concatenate([self.P, P0])
             self.ids = np.concatenate([self.ids, np.arange(self._next_id, self._next_id + len(new))])
             self._next_id += len(new)
-            self.cls += [objs[k].cls for k in new]
+            self.cls += [dcls_names[k] for k in new]
+            self._cls_idx = np.concatenate([self._cls_idx, dcls[new]])
             self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
             self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
             self.y = np.concatenate([self.y, loc[new, 1]])
-            self.dims = np.concatenate([self.dims, np.array([objs[k].dims for k in new], np.float64).reshape(-1, 3)])
-            self.score = np.concatenate([self.score, [float(objs[k].score) for k in new]])
+            self.dims = np.concatenate([self.dims, dims[new]])
+            self.score = np.concatenate([self.score, score[new]])
             self.vote = np.concatenate([self.vote, np.ones(len(new))])
             self.box = np.concatenate([self.box, box[new]])
             track_det = np.concatenate([track_det, new])
 
-        conf = self._confirmed_mask(pm)
+        conf = self.hits >= tab[self._cls_idx, _F["min_hits"]]
         idx = np.nonzero(conf & (track_det >= 0))[0]
         return self._tracks(idx, Rc, tc, conf, [objs[track_det[i]] for i in idx])
 
@@ -349,14 +513,27 @@ class Tracker:
     def _tracks(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, conf: np.ndarray, dets=None) -> list[Track]:
         """Tracks ``idx`` in the camera frame of (Rc, tc) (camera-to-tracking rotation, translation)."""
         x = self.x[idx]
-        p_trk = np.stack([x[:, 0], self.y[idx], x[:, 1]], axis=1)
+        p_trk = np.empty((len(idx), 3))
+        p_trk[:, 0], p_trk[:, 1], p_trk[:, 2] = x[:, 0], self.y[idx], x[:, 1]
         loc = (p_trk - tc) @ Rc                                   # R^T (p - t)
-        vel = np.stack([x[:, 3], np.zeros(len(idx)), x[:, 4]], axis=1) @ Rc
+        v_trk = np.zeros((len(idx), 3))
+        v_trk[:, 0], v_trk[:, 2] = x[:, 3], x[:, 4]
+        if self._ptab is not None and len(idx):
+            # a velocity within still_sigma stds of zero (its covariance P_v) is published as 0
+            ks = self._ptab[3][self._cls_idx[idx], _F["still_sigma"]]
+            if np.any(ks > 0):
+                Pv = self.P[idx, 3:5, 3:5]
+                vx, vz = x[:, 3], x[:, 4]
+                mv = (Pv[:, 1, 1] * vx * vx - 2 * Pv[:, 0, 1] * vx * vz + Pv[:, 0, 0] * vz * vz) / (
+                    Pv[:, 0, 0] * Pv[:, 1, 1] - Pv[:, 0, 1] ** 2)
+                v_trk[mv < ks * ks] = 0.0
+        vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
         dets = dets if dets is not None else [None] * len(idx)
-        return [Track(int(self.ids[i]), self.cls[i], float(self.score[i]), loc[k], float(ry[k]), self.dims[i].copy(),
-                      vel[k], float(x[k, 5]), int(self.hits[i]), int(self.misses[i]), bool(conf[i]), dets[k])
-                for k, i in enumerate(idx)]
+        cls = self.cls
+        cols = zip(idx.tolist(), self.ids[idx].tolist(), self.score[idx].tolist(), loc, ry.tolist(), self.dims[idx],
+                   vel, x[:, 5].tolist(), self.hits[idx].tolist(), self.misses[idx].tolist(), conf[idx].tolist(), dets)
+        return [Track(i, cls[k], *rest) for k, i, *rest in cols]
 
     def tracks(self, pose: np.ndarray | None = None, confirmed_only: bool = True) -> list[Track]:
         """Every live track (coasting ones too) in the camera frame of ``pose`` (the last
