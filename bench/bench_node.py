@@ -7,7 +7,7 @@ receipt of the Detection3DArray. Overhead = end-to-end latency - the pipeline's 
 median taken over other frames is not a measurement: it gave -63.9 ms once). The pipeline
 interval lies inside the client's publish-to-receipt interval, so each difference is >= 0 by
 construction (``overhead_ms_min`` checks it). Medians and p95 over the run; real DDS on
-localhost with the SHM profile; the node's default backend (``auto``), pipelined (default).
+localhost with the SHM profile; the node's default backend (``auto``) and threading (one worker).
 
 Frames: rendered KITTI-size scenes (1242x375, cars in view, so the geometry and the tracker have
 objects), a new stamp each. Tracking is switched on and off by parameter on alternate frames

@@ -50,7 +50,7 @@
     # Render ~/debug_image while someone subscribes.
     publish_debug_image: true
     # Conversion, network and geometry on three threads (frame n+1 prepared while the network runs on n). (read-only)
-    pipelined: true
+    pipelined: false
     # Synchroniser queue length per input topic. (read-only)
     queue_size: 5
     # Approximate-time stereo synchronisation instead of exact. (read-only)

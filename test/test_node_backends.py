@@ -69,12 +69,12 @@ def _same_boxes(got: list, want: list) -> None:
 
 
 def test_pipelined_node_publishes_the_serial_nodes_boxes_frame_by_frame():
-    """``pipelined`` (three threads, the default) and ``pipelined: false`` (one worker) give the
+    """``pipelined: true`` (three threads) and ``pipelined: false`` (one worker, the default) give the
     same boxes for each of three frames, each output stamped with its own frame; the per-frame
     timing says which ran, and a frame's latency holds its own processing."""
     frames = [_frame(4711, i, 5000 + i) for i in range(3)]
     want, t_serial, _ = _run_frames(dict(backend="torch", pipelined=False), frames)
-    got, t_piped, _ = _run_frames(dict(backend="torch"), frames)
+    got, t_piped, _ = _run_frames(dict(backend="torch", pipelined=True), frames)
     assert sum(len(w) for w in want) >= 4
     for g, w in zip(got, want):
         _same_boxes(g, w)

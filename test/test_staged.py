@@ -154,3 +154,35 @@ def test_detector_stages_on_threads_give_detect_result():
             np.testing.assert_allclose(a.box_left, b.box_left, atol=1e-3)
         stages = timing["preprocess"] + timing["network"] + timing["postprocess"]
         assert timing["total"] == pytest.approx(stages, rel=1e-6) and timing["network"] > 0
+
+
+def test_newest_wins_at_a_stage_input_replaces_the_waiting_hand_off():
+    """The node's network input: while stage 1 is busy, stage 0 keeps preparing and only the
+    newest prepared item waits; the replaced ones are counted as dropped."""
+    gate = threading.Event()
+    out = []
+
+    def net(x):
+        if x == 0:
+            assert gate.wait(10)
+        return x
+
+    r = StagedRunner([lambda x: x, net, out.append], newest_wins=(1,))
+    r.start()
+    r.submit(0, block=True)
+    deadline = time.monotonic() + 10
+    while not r._active[1] and time.monotonic() < deadline:
+        time.sleep(0.005)
+    for i in range(1, 5):  # each prepared while frame 0 holds the network; 1..3 are replaced
+        r.submit(i, block=True)
+        deadline = time.monotonic() + 10
+        while r._slots[0] and time.monotonic() < deadline:
+            time.sleep(0.005)
+        while r._active[0] and time.monotonic() < deadline:
+            time.sleep(0.005)
+    gate.set()
+    assert r.drain(10)
+    r.stop()
+    assert out == [0, 4] and r.dropped == 3 and r.completed == 5
+    with pytest.raises(ValueError, match="newest_wins"):
+        StagedRunner([lambda x: x], newest_wins=(0,))

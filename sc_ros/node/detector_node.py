@@ -9,10 +9,11 @@ Inputs (relative, remappable): ``left/image_rect``, ``left/camera_info``,
 pipeline and stage times, for per-frame latency accounting).
 
 Threading: subscription callbacks only feed the synchroniser; the newest synchronised set
-goes to a frame pipeline (:mod:`sc_ros.pipeline.staged`). With ``pipelined`` (default) it has
-three threads: conversion + camera normalisation, the network, then geometry + publishing, so
-frame n+1 is prepared and frame n-1 finished while the network runs on frame n; without it one
-worker runs the three in turn. A set that arrives while the first stage is busy replaces the
+goes to a frame pipeline (:mod:`sc_ros.pipeline.staged`). By default one worker runs
+conversion, network and geometry in turn; with ``pipelined`` they run on three threads, so
+frame n+1 is prepared and frame n-1 finished while the network runs on frame n (the network
+takes the newest prepared set). Off by default: on 2 cores the engine uses both and the
+overlap gains nothing (README, bench_pipelined). A set that arrives while the first stage is busy replaces the
 waiting one (the replaced set is counted as dropped), so latency stays bounded when input
 outpaces the model; frames leave in order. Bad input never kills the node: each problem is
 logged (throttled per kind), counted by kind in diagnostics, and the frame is skipped.
@@ -310,7 +311,10 @@ class StereoCenterNetCore:
             names: tuple[str, ...] = ("prepare", "network", "finish")
         else:
             stages, names = (self._stage_all,), ("worker",)
-        self.runner = StagedRunner(stages, names, on_error=self._stage_error, thread_prefix="stereo_centernet")
+        # newest wins at the network's input too: a set prepared while the network was busy is
+        # replaced by a newer one instead of going stale (latency stays one network period)
+        self.runner = StagedRunner(stages, names, on_error=self._stage_error, thread_prefix="stereo_centernet",
+                                   newest_wins=(1,) if len(stages) == 3 else ())
         self.runner.start()
 
     def _subscribe(self, slot: str, reliable: bool) -> None:

@@ -65,9 +65,9 @@ PARAMS: tuple[Param, ...] = (
           range=(0.0, 1000.0)),
     Param("marker_lifetime", 0.5, "Lifetime of published markers in seconds (0 = forever).", range=(0.0, 60.0)),
     Param("publish_debug_image", True, "Render ~/debug_image while someone subscribes."),
-    Param("pipelined", True, "Run conversion, network and geometry on three threads, so frame n+1 is prepared and "
-          "frame n-1 finished while the network runs on frame n (false: one worker does all three in turn).",
-          read_only=True),
+    Param("pipelined", False, "Run conversion, network and geometry on three threads, so frame n+1 is prepared and "
+          "frame n-1 finished while the network runs on frame n (false: one worker does all three in turn; "
+          "on 2 cores the network uses both and pipelining gains nothing).", read_only=True),
     Param("queue_size", 5, "Synchroniser queue length per input topic.", read_only=True, range=(1, 100)),
     Param("approximate_sync", False, "Approximate-time stereo synchronisation instead of exact.", read_only=True),
     Param("approximate_sync_tolerance_seconds", 0.0,

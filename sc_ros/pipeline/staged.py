@@ -13,7 +13,11 @@ Queueing rules (why):
   replaced one is counted in ``dropped``): a live node must never build a backlog.
   ``submit(block=True)`` waits for the slot instead (a recording replay that must not drop).
 - Between stages the hand-off waits (back-pressure): work a stage has done is never thrown
-  away, and a slow last stage slows the network instead of piling up frames.
+  away, and a slow last stage slows the network instead of piling up frames. Stages named in
+  ``newest_wins`` take the newest hand-off instead (a waiting item is replaced and counted in
+  ``dropped``): the live node's network input, so that a set prepared while the network was
+  busy does not go stale while newer ones arrive (cheap work is thrown away, latency stays one
+  network period).
 - A stage returns its result for the next stage, or ``None`` to end the frame there (a bad
   input was reported and skipped). An exception in a stage goes to ``on_error`` and ends that
   frame only; the stage's thread goes on.
@@ -35,7 +39,8 @@ class StagedRunner:
     ``on_error(stage_name, exc)`` is called on the stage's thread when a stage raises."""
 
     def __init__(self, stages: Sequence[Callable[[Any], Any]], names: Sequence[str] | None = None,
-                 on_error: Callable[[str, BaseException], None] | None = None, thread_prefix: str = "stage"):
+                 on_error: Callable[[str, BaseException], None] | None = None, thread_prefix: str = "stage",
+                 newest_wins: Sequence[int] = ()):
         if not stages:
             raise ValueError("StagedRunner needs at least one stage")
         self.stages = list(stages)
@@ -43,6 +48,9 @@ class StagedRunner:
         if len(self.names) != len(self.stages):
             raise ValueError(f"{len(self.stages)} stages but {len(self.names)} names")
         self.on_error = on_error
+        self.newest_wins = {int(i) for i in newest_wins}  # stage indices whose input replaces a waiting item
+        if any(not 0 < i < len(self.stages) for i in self.newest_wins):
+            raise ValueError(f"newest_wins: stage indices 1..{len(self.stages) - 1}, got {sorted(self.newest_wins)}")
         self._prefix = thread_prefix
         self._cv = threading.Condition()
         self._slots: list[list[Any]] = [[] for _ in self.stages]  # slot i feeds stage i (at most one item)
@@ -142,6 +150,10 @@ class StagedRunner:
                     self._cv.notify_all()
                     continue
                 nxt = self._slots[i + 1]
+                if i + 1 in self.newest_wins and nxt:
+                    nxt.clear()  # the newer item replaces the waiting one
+                    self.dropped += 1
+                    self.completed += 1
                 # back-pressure: hand over only when the next stage has taken its previous item
                 self._cv.wait_for(lambda nxt=nxt: not self._running or not nxt)
                 if not self._running:
