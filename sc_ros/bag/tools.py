@@ -397,24 +397,17 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
     syncs: list = []
     producer = threading.Thread(target=_prepare_frames, name="bag_reader", daemon=True,
                                 args=(reader, settings, store, (copy_inputs, copy_other), items, stop, stamps, syncs))
-    staged = hasattr(detector, "prepare")  # StereoDetector: its three stages overlap (pipeline.staged)
-
     # The reader thread decodes; then three stages on their own threads, as in the node:
     # prepare (camera normalisation) -> network -> geometry + writing. Every item (raw copies
     # too) passes every stage in order, so the output is written in the input's order by one
     # thread; submits wait for a free slot, so no frame is dropped.
+    # a frame ("frame", SyncedSet, left, right, camera) becomes ("frame", SyncedSet, FrameWork)
     def stage_prepare(item):
-        if item[0] == "frame":
-            t = time.perf_counter()
-            work = detector.prepare([item[2]], [item[3]], [item[4]]) if staged else None
-            return (*item, work, time.perf_counter() - t)
-        return item
+        return ("frame", item[1], detector.prepare([item[2]], [item[3]], [item[4]])) if item[0] == "frame" else item
 
     def stage_network(item):
-        if item[0] == "frame" and item[5] is not None:
-            t = time.perf_counter()
-            detector.infer(item[5])
-            return (*item[:6], item[6] + time.perf_counter() - t)
+        if item[0] == "frame":
+            detector.infer(item[2])
         return item
 
     def stage_write(item):
@@ -429,12 +422,10 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
             summary["bad_frames"] += 1
             reader.report.skipped.append(f"frame @ {st.stamp}: {item[2]}")
             return None
-        left, right, camera, work, spent = item[2:]
+        work = detector.finish(item[2])
         li, t_log = st.msgs["left_image"]
-        tp = time.perf_counter()
-        found = detector.finish(work).results[0] if work is not None else detector.detect(left, right, camera)
-        objects = keep(found, classes, max_depth)
-        summary["pipeline_s"] += spent + time.perf_counter() - tp
+        objects = keep(work.results[0], classes, max_depth)
+        summary["pipeline_s"] += work.timing["total"] / 1e3  # the frame's own stages, waits excluded
         header = li.header
         ids = tracks = None
         if tracker is not None:

@@ -86,9 +86,7 @@ class _Frame:
     camera: Any
     det: Any
     t0: float                      # perf_counter when stage 1 took the set
-    work: Any = None               # the detector's FrameWork (detectors with stages)
-    objects: list = dataclasses.field(default_factory=list)
-    pipe_s: float = 0.0            # time in the detector's stages
+    work: Any                      # the detector's FrameWork (its stage times in work.timing)
     busy_s: float = 0.0            # time in the node's stages
 
 
@@ -487,39 +485,24 @@ class StereoCenterNetCore:
         det = self.detector
         if det is None:
             return None
-        f = _Frame(li_img.header, left, camera, det, t0)
-        t1 = time.perf_counter()
-        if hasattr(det, "prepare"):
-            f.work = det.prepare([left], [right], [camera])
-        else:  # a detector with only detect(): all of it runs here
-            f.objects = det.detect(left, right, camera)
-        f.pipe_s += time.perf_counter() - t1
+        f = _Frame(li_img.header, left, camera, det, t0, det.prepare([left], [right], [camera]))
         f.busy_s += time.perf_counter() - t0
         return f
 
     def _stage_infer(self, f: _Frame) -> _Frame:
         """Stage 2: the network and the decode (the backend releases the GIL)."""
         t = time.perf_counter()
-        if f.work is not None:
-            f.det.infer(f.work)
-        dt = time.perf_counter() - t
-        f.pipe_s += dt
-        f.busy_s += dt
+        f.det.infer(f.work)
+        f.busy_s += time.perf_counter() - t
         return f
 
     def _stage_finish(self, f: _Frame) -> None:
         """Stage 3: geometry, filtering, tracking and publishing (frames arrive in order)."""
         t = time.perf_counter()
-        det, camera, header = f.det, f.camera, f.header
-        if f.work is not None:
-            det.finish(f.work)
-            f.objects = f.work.results[0]
-            timing, plan = f.work.timing, f.work.input_plan
-        else:
-            timing, plan = getattr(det, "last_timing", None) or {}, getattr(det, "last_input", None)
-        f.pipe_s += time.perf_counter() - t
-        self._note_input_plan(plan, camera)
-        objects = keep(f.objects, self.classes, self.max_depth)
+        camera, header = f.camera, f.header
+        f.det.finish(f.work)
+        self._note_input_plan(f.work.input_plan, camera)
+        objects = keep(f.work.results[0], self.classes, self.max_depth)
         ids = marks = None
         if self.p["tracking"]:
             ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]))
@@ -534,20 +517,21 @@ class StereoCenterNetCore:
         self.frames_out += 1
         self.out_rate.tick(time.monotonic())
         f.busy_s += time.perf_counter() - t
-        self.pipe_ms.append(f.pipe_s * 1e3)
+        self.pipe_ms.append(f.work.timing["total"])
         self.proc_ms.append(f.busy_s * 1e3)
-        self._publish_timing(f, timing)
+        self._publish_timing(f)
 
-    def _publish_timing(self, f: _Frame, timing: dict) -> None:
+    def _publish_timing(self, f: _Frame) -> None:
         """``~/timing``: this frame's own times (ms), header = the frame's left image header, so a
         client pairs each output with its frame by stamp. ``pipeline_ms``: the detector's stages
-        for this frame; ``processing_ms``: this frame's work in the node's stages (conversion,
-        detector, publishing), waits between the pipeline's threads excluded; ``latency_ms``:
+        for this frame (``FrameWork.timing["total"]``); ``processing_ms``: this frame's work in
+        the node's stages (conversion, detector, publishing), waits between the pipeline's
+        threads excluded; ``latency_ms``:
         from the set's start of processing to its publication, waits included;
         ``<stage>_ms``: the detector's stages (``StereoDetector.last_timing``)."""
-        values = {"pipeline_ms": f.pipe_s * 1e3, "processing_ms": f.busy_s * 1e3,
+        values = {"pipeline_ms": f.work.timing["total"], "processing_ms": f.busy_s * 1e3,
                   "latency_ms": (time.perf_counter() - f.t0) * 1e3}
-        for k, v in timing.items():
+        for k, v in f.work.timing.items():
             if k != "objects" and not k.startswith(("dropped_", "align_edge")):
                 values[f"{k}_ms"] = v
         kv = [KeyValue(key=k, value=f"{v:.3f}") for k, v in values.items()]
