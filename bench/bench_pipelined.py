@@ -108,11 +108,12 @@ def main() -> None:
                "pipelined.serial_frames_per_s", per_round=ratios),
     ]
     s = frames[1]
+    tensors = det.prepare([s.left], [s.right], [s.camera]).tensors  # the network alone, not its input's preparation
     work = det.infer(det.prepare([s.left], [s.right], [s.camera]))
     stage_fns = {
         "idle": lambda: time.sleep(0.05),
         "prepare": lambda: det.prepare([s.left], [s.right], [s.camera]),
-        "network": lambda: det.predictor.forward(*det.prepare([s.left], [s.right], [s.camera]).tensors),
+        "network": lambda: det.predictor.forward(*tensors),
         "finish": lambda: det.finish(work),
     }
     for name, fn in stage_fns.items():
