@@ -13,6 +13,12 @@ Frames: rendered KITTI-size scenes (1242x375, cars in view, so the geometry and 
 objects), a new stamp each. Tracking is switched on and off by parameter on alternate frames
 (A B A B; a parameter set between frames, not timed): ``node.tracking_added_ms_median`` is the
 median overhead of the tracked frames minus that of the untracked ones (issue 21: <= 2 ms).
+
+Two phases on one node: ``node.*`` with a client that subscribes to ``detections_3d`` and
+``~/timing`` only (a planner: the node then does not build ``~/markers``, ``~/detections_2d``
+and ``~/tracks``), then ``node.visual.*`` after the client also subscribes to those (RViz).
+``*.own_ms_median``: the node's own work per frame outside the detector, from ``~/timing``
+(``processing_ms - pipeline_ms``), which counts the visual outputs that follow ``detections_3d``.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 FRAMES = 16
 
 
-def _frames(n: int) -> list[dict]:
+def _frames(n: int, first_sec: int = 10_000) -> list[dict]:
     from std_msgs.msg import Header
 
     from msg_adapters.camera_info import camera_infos_from_stereo
@@ -43,7 +49,7 @@ def _frames(n: int) -> list[dict]:
     for i in range(n):
         s = scenes[i % len(scenes)]
         h = Header(frame_id="cam_left")
-        h.stamp.sec, h.stamp.nanosec = 10_000 + i, 0
+        h.stamp.sec, h.stamp.nanosec = first_sec + i, 0
         hr = Header(frame_id="cam_right", stamp=h.stamp)
         li, ri = camera_infos_from_stereo(s.camera, h, hr)
         out.append({"left_info": li, "right_info": ri, "left_image": array_to_image(s.left, "rgb8", h),
@@ -54,7 +60,8 @@ def _frames(n: int) -> list[dict]:
 def main() -> None:
     from node_harness import Client, NodeProcess, node_env
 
-    frames = _frames(FRAMES + 2)
+    # Phase 2 continues the stamps (a stamp going back would reset the node's synchroniser and tracks).
+    phases = {False: _frames(FRAMES + 2), True: _frames(FRAMES + 2, 10_000 + FRAMES + 2)}
     with tempfile.TemporaryDirectory() as tmp:
         ckpt, trained = bench_checkpoint(tmp)
         params = dict(model_path=str(ckpt), input_width=1280, input_height=384, diagnostics_period=0.5)
@@ -63,7 +70,7 @@ def main() -> None:
         env = node_env()
         env.pop("SC_ROS_BACKEND", None)  # the product default: auto
         node = NodeProcess(env, params)
-        client = Client(env)
+        client = Client(env, visual=False)
         from diagnostic_msgs.msg import DiagnosticArray
 
         timing: dict[int, dict[str, str]] = {}
@@ -73,56 +80,92 @@ def main() -> None:
                 kv.key: kv.value for kv in m.status[0].values}
 
         client.node.create_subscription(DiagnosticArray, "stereo_centernet/timing", on_timing, 50)
-        rows = []  # (tracking, e2e ms, pipeline ms, objects)
+        rows = []  # (visual, tracking, e2e ms, pipeline ms, objects)
         backend = "?"
         try:
             assert client.wait_connected(300), node.output()  # a cold engine conversion comes first
-            for i, f in enumerate(frames):
-                tracking = i % 2 == 0
-                client.set_params("stereo_centernet", tracking=tracking)
-                n = len(client.det3d)
-                for slot in ("left_info", "right_info", "left_image"):
-                    client.pub[slot].publish(f[slot])
-                t_pub = time.time_ns()
-                client.pub["right_image"].publish(f["right_image"])
-                if not client.spin_until(lambda n=n: len(client.det3d) > n, 60):
-                    raise RuntimeError("no detections from the node: " + node.output()[-2000:])
-                h = f["left_image"].header
-                stamp = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
-                if not client.spin_until(lambda s=stamp: s in timing, 10):
-                    raise RuntimeError(f"no ~/timing for frame {stamp}: " + node.output()[-2000:])
-                if i >= 2:  # the first frames warm up the model
-                    rows.append((tracking, (client.det3d_times[-1] - t_pub) / 1e6, float(timing[stamp]["pipeline_ms"]),
-                                 len(client.det3d[-1].detections)))
-                    backend = timing[stamp].get("backend", "?")
-                client.spin(0.2)
+            for visual in (False, True):
+                if visual:  # phase 2: a visualising client (RViz-like) makes the node build the markers
+                    client.subscribe_visual(tracks=True)
+                    client.spin(2.0)  # discovery: the node's publishers see the new readers
+                for i, f in enumerate(phases[visual]):
+                    tracking = i % 2 == 0
+                    client.set_params("stereo_centernet", tracking=tracking)
+                    n = len(client.det3d)
+                    for slot in ("left_info", "right_info", "left_image"):
+                        client.pub[slot].publish(f[slot])
+                    t_pub = time.time_ns()
+                    client.pub["right_image"].publish(f["right_image"])
+                    if not client.spin_until(lambda n=n: len(client.det3d) > n, 60):
+                        raise RuntimeError("no detections from the node: " + node.output()[-2000:])
+                    h = f["left_image"].header
+                    stamp = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+                    if not client.spin_until(lambda s=stamp: s in timing, 10):
+                        raise RuntimeError(f"no ~/timing for frame {stamp}: " + node.output()[-2000:])
+                    if i >= 2:  # the first frames warm up the model (and, in phase 2, the new readers)
+                        tm = timing[stamp]
+                        rows.append((visual, tracking, (client.det3d_times[-1] - t_pub) / 1e6,
+                                     float(tm["pipeline_ms"]), len(client.det3d[-1].detections),
+                                     float(tm["processing_ms"]) - float(tm["pipeline_ms"]),
+                                     float(tm["queue_ms"]) + float(tm["publish_ms"]), float(tm["queue_ms"])))
+                        backend = timing[stamp].get("backend", "?")
+                    client.spin(0.2)
             client.spin(1.0)
             diag = client.last_diag_values()
+            if not client.markers or not client.tracks:
+                raise RuntimeError("phase 2 received no markers or no ~/tracks: the visual outputs were not built")
         finally:
             client.close()
             node.stop()
-    over = sorted(e - p for _, e, p, _ in rows)  # paired per frame
-    on = [e - p for t, e, p, _ in rows if t]
-    off = [e - p for t, e, p, _ in rows if not t]
+    records = []
+    for visual in (False, True):
+        rs = [r[1:] for r in rows if r[0] == visual]
+        records += _overhead_records("node.visual" if visual else "node", rs, backend, trained, diag, visual)
+    write_results("node", records)
+
+
+def _overhead_records(prefix: str, rows: list, backend: str, trained: bool, diag: dict, visual: bool) -> list:
+    """Median / p95 / min overhead of (tracking, e2e ms, pipeline ms, objects, own ms, queue + latency
+    ms, queue ms) rows, paired per frame."""
+    over = sorted(e - p for _, e, p, *_ in rows)  # paired per frame
+    on = [e - p for t, e, p, *_ in rows if t]
+    off = [e - p for t, e, p, *_ in rows if not t]
+    own_on = [r[4] for r in rows if r[0]]
+    own_off = [r[4] for r in rows if not r[0]]
+    # Outside the node's processing (e2e - queue_ms - publish_ms): both DDS legs, (de)serialisation
+    # and the callbacks up to the synchroniser.
+    outside = [r[1] - r[5] for r in rows]
     med = statistics.median(over)
     p95 = over[int(0.95 * (len(over) - 1))]
     detail = dict(frames=len(rows), e2e_ms_median=statistics.median(r[1] for r in rows),
                   pipeline_ms_median=statistics.median(r[2] for r in rows),
                   objects_per_frame=statistics.median(r[3] for r in rows),
+                  transport_ms_median=statistics.median(outside),
+                  queue_ms_median=statistics.median(r[6] for r in rows),
                   diag_pipeline_ms_median=float(diag.get("pipeline_ms_median", "nan")), backend=backend,
-                  trained_model=trained, size="1280x384", paired="per frame, by stamp (~/timing)")
-    write_results("node", [
-        record("node.overhead_ms_median", med, "ms", 5.0, "lower", None, **detail),
-        record("node.overhead_ms_p95", p95, "ms", 15.0, "lower", None, **detail),
-        record("node.overhead_ms_min", over[0], "ms", None, "lower", None, **detail),
-        record("node.tracking_on.overhead_ms_median", statistics.median(on), "ms", None, "lower", None,
+                  trained_model=trained, size="1280x384", paired="per frame, by stamp (~/timing)",
+                  subscribed="detections_3d, ~/timing, ~/markers, ~/detections_2d, ~/tracks" if visual
+                  else "detections_3d, ~/timing (the markers, 2D boxes and tracks are then not built)")
+    goal = None if visual else 5.0
+    return [
+        record(f"{prefix}.overhead_ms_median", med, "ms", goal, "lower", None, **detail),
+        record(f"{prefix}.overhead_ms_p95", p95, "ms", None if visual else 15.0, "lower", None, **detail),
+        record(f"{prefix}.overhead_ms_min", over[0], "ms", None, "lower", None, **detail),
+        record(f"{prefix}.tracking_on.overhead_ms_median", statistics.median(on), "ms", None, "lower", None,
                frames=len(on)),
-        record("node.tracking_off.overhead_ms_median", statistics.median(off), "ms", None, "lower", None,
+        record(f"{prefix}.tracking_off.overhead_ms_median", statistics.median(off), "ms", None, "lower", None,
                frames=len(off)),
-        record("node.tracking_added_ms_median", statistics.median(on) - statistics.median(off), "ms", 2.0, "lower",
-               "node.tracking_off.overhead_ms_median", note="tracked minus untracked frames, alternating"),
-    ])
-
+        record(f"{prefix}.tracking_added_ms_median", statistics.median(on) - statistics.median(off), "ms",
+               None if visual else 2.0, "lower", f"{prefix}.tracking_off.overhead_ms_median",
+               note="tracked minus untracked frames, alternating"),
+        # The node's own work per frame outside the detector (conversion, tracking, building and
+        # publishing every output, markers included), from ~/timing: processing_ms - pipeline_ms.
+        # The latency above ends at detections_3d, which goes out before the visual outputs.
+        record(f"{prefix}.own_ms_median", statistics.median(own_on + own_off), "ms", None, "lower", None,
+               frames=len(rows)),
+        record(f"{prefix}.tracking_on.own_ms_median", statistics.median(own_on), "ms", None, "lower", None),
+        record(f"{prefix}.tracking_off.own_ms_median", statistics.median(own_off), "ms", None, "lower", None),
+    ]
 
 if __name__ == "__main__":
     main()

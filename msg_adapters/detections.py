@@ -27,6 +27,7 @@ ADD, DELETEALL = 0, 3
 _COLOURS = {"Car": (0.1, 0.9, 0.2), "Pedestrian": (1.0, 0.3, 0.1), "Cyclist": (0.2, 0.5, 1.0)}
 # Box edges over the corners of geometry.box3d.corners (bottom face 0-3, top face k+4 above k).
 _EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+_EDGE_INDEX = np.array(_EDGES).reshape(-1)  # LINE_LIST point order: both ends of each edge in turn
 
 
 def _wrap(a: float) -> float:
@@ -92,12 +93,12 @@ def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageF
     dets = []
     for i, obj in enumerate(objects):
         centre, quat, size = box_pose(obj)
-        pose = _pose(f, centre, quat)
+        pose = _pose(f, centre, quat)  # one object in both places: serialised by value
         bbox = f.new("vision_msgs/msg/BoundingBox3D", center=pose,
                      size=f.new("geometry_msgs/msg/Vector3", x=float(size[0]), y=float(size[1]),
                                 z=float(size[2])))
         dets.append(f.new("vision_msgs/msg/Detection3D", header=header, id=ids[i] if ids else "",
-                          results=[_hypothesis(f, obj, _pose(f, centre, quat))], bbox=bbox))
+                          results=[_hypothesis(f, obj, pose)], bbox=bbox))
     return f.new("vision_msgs/msg/Detection3DArray", header=header, detections=dets)
 
 
@@ -142,14 +143,22 @@ def _duration(f: MessageFactory, seconds: float) -> Any:
     return f.new("builtin_interfaces/msg/Duration", sec=sec, nanosec=int(round((seconds - sec) * 1e9)))
 
 
-def _arrow(f: MessageFactory, header: Any, ns: str, mid: int, start: np.ndarray, velocity: np.ndarray, colour: Any,
-           life: Any, ident: Any) -> Any:
-    """ARROW from ``start`` to ``start + velocity * 1 s`` (shaft 0.1 m, head 0.25 m wide)."""
-    pts = [f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
-           for p in (start, start + np.asarray(velocity, float))]
+def _arrow(f: MessageFactory, proto: Any, ns: str, mid: int, start: np.ndarray, velocity: np.ndarray,
+           colour: Any) -> Any:
+    """ARROW from ``start`` to ``start + velocity * 1 s`` (shaft 0.1 m, head 0.25 m wide);
+    ``proto``: the frame's marker prototype (header, identity pose, lifetime)."""
+    start = np.asarray(start, float)
+    pts = f.points(np.stack([start, start + np.asarray(velocity, float)]))
     scale = f.new("geometry_msgs/msg/Vector3", x=0.1, y=0.25, z=0.3)
-    return f.new("visualization_msgs/msg/Marker", header=header, ns=ns, id=mid, type=ARROW, action=ADD, pose=ident,
-                 points=pts, color=colour, lifetime=life, scale=scale)
+    return f.derive(proto, ns=ns, id=mid, type=ARROW, points=pts, color=colour, scale=scale)
+
+
+def _marker_prototype(f: MessageFactory, header: Any, lifetime_s: float) -> Any:
+    """ADD marker with the frame's header, identity pose and lifetime: every marker of a frame is
+    derived from it (``MessageFactory.derive``), so the ~20 nested defaults are built once."""
+    ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    return f.new("visualization_msgs/msg/Marker", header=header, action=ADD, pose=ident,
+                 lifetime=_duration(f, lifetime_s))
 
 
 def to_marker_array(objects: list[Object3D], header: Any, lifetime_s: float = 0.0,
@@ -161,30 +170,30 @@ def to_marker_array(objects: list[Object3D], header: Any, lifetime_s: float = 0.
     ``"<class> #<id> <score>"`` and an ARROW (ns ``velocity``) runs from its box centre along the
     distance it covers in 1 s."""
     f = factory or RclpyFactory()
-    ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
-    life = _duration(f, lifetime_s)
-    markers = [f.new("visualization_msgs/msg/Marker", header=header, action=DELETEALL, pose=ident)]
+    proto = _marker_prototype(f, header, lifetime_s)
+    markers = [f.derive(proto, action=DELETEALL)]
+    if not objects:
+        return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
+    corners = box3d.corners(np.array([o.dims for o in objects]), np.array([o.location for o in objects]),
+                            np.array([o.rotation_y for o in objects]))
+    # Heading: from the bottom centre to the middle of the front (+x) bottom edge.
+    fronts = (corners[:, 0] + corners[:, 1]) / 2.0
+    tops = corners[:, 4:].mean(axis=1) - np.array([0.0, 0.3, 0.0])
+    line_scale = f.new("geometry_msgs/msg/Vector3", x=line_width, y=0.0, z=0.0)
+    text_scale = f.new("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)
     for i, obj in enumerate(objects):
         r, g, b = _COLOURS.get(obj.cls, (0.9, 0.9, 0.2))
         colour = f.new("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=1.0)
-        corners = box_corners(obj)
-        pts = [corners[k] for e in _EDGES for k in e]
-        # Heading: from the bottom centre to the middle of the front (+x) bottom edge.
-        front = (corners[0] + corners[1]) / 2.0
-        pts += [obj.location, front]
-        points = [f.new("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
-        markers.append(f.new("visualization_msgs/msg/Marker", header=header, ns="boxes", id=i, type=LINE_LIST,
-                             action=ADD, pose=ident, points=points, color=colour, lifetime=life,
-                             scale=f.new("geometry_msgs/msg/Vector3", x=line_width, y=0.0, z=0.0)))
-        top = corners[4:].mean(axis=0) - np.array([0.0, 0.3, 0.0])
+        points = f.points(np.concatenate([corners[i][_EDGE_INDEX], [obj.location, fronts[i]]]))
+        markers.append(f.derive(proto, ns="boxes", id=i, type=LINE_LIST, points=points, color=colour,
+                                scale=line_scale))
         tr = tracks[i] if tracks else None
         text = f"{obj.cls} #{tr[0]} {obj.score:.2f}" if tr else f"{obj.cls} {obj.score:.2f}"
-        markers.append(f.new("visualization_msgs/msg/Marker", header=header, ns="labels", id=i,
-                             type=TEXT_VIEW_FACING, action=ADD, pose=_pose(f, top, np.array([0, 0, 0, 1.0])),
-                             text=text, color=colour, lifetime=life,
-                             scale=f.new("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.5)))
+        markers.append(f.derive(proto, ns="labels", id=i, type=TEXT_VIEW_FACING,
+                                pose=_pose(f, tops[i], np.array([0, 0, 0, 1.0])), text=text, color=colour,
+                                scale=text_scale))
         if tr:
-            markers.append(_arrow(f, header, "velocity", i, box_pose(obj)[0], tr[1], colour, life, ident))
+            markers.append(_arrow(f, proto, "velocity", i, box_pose(obj)[0], tr[1], colour))
     return f.new("visualization_msgs/msg/MarkerArray", markers=markers)
 
 
@@ -195,16 +204,14 @@ def to_track_markers(tracks: list, header: Any, lifetime_s: float = 0.0, factory
     points are the box centre and the centre plus the velocity times 1 s (so ``points[1] -
     points[0]`` is the velocity in m/s); every marker id is the track id."""
     f = factory or RclpyFactory()
-    ident = _pose(f, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
-    life = _duration(f, lifetime_s)
+    proto = _marker_prototype(f, header, lifetime_s)
     boxes = [Object3D(cls=t.cls, score=t.score, dims=t.dims, location=t.location, rotation_y=t.rotation_y)
              for t in tracks]
     inner = to_marker_array(boxes, header, lifetime_s, f).markers[1:]
-    markers = [f.new("visualization_msgs/msg/Marker", header=header, action=DELETEALL, pose=ident)]
+    markers = [f.derive(proto, action=DELETEALL)]
     for t, obj, box, label in zip(tracks, boxes, inner[0::2], inner[1::2]):
-        box.ns, box.id = "tracks", int(t.track_id)
-        label.ns, label.id = "track_ids", int(t.track_id)
-        label.text = f"{t.cls} #{t.track_id} {t.speed:.1f} m/s"
-        markers += [box, label, _arrow(f, header, "velocity", int(t.track_id), box_pose(obj)[0], t.velocity,
-                                       label.color, life, ident)]
+        tid = int(t.track_id)
+        markers += [f.derive(box, ns="tracks", id=tid),
+                    f.derive(label, ns="track_ids", id=tid, text=f"{t.cls} #{t.track_id} {t.speed:.1f} m/s"),
+                    _arrow(f, proto, "velocity", tid, box_pose(obj)[0], t.velocity, label.color)]
     return f.new("visualization_msgs/msg/MarkerArray", markers=markers)

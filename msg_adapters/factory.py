@@ -8,6 +8,8 @@ not given with its default, recursively, for rosbags.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import importlib
 import os
 import sys
@@ -30,6 +32,10 @@ class MessageFactory(Protocol):
 
     def bytes_field(self, data: bytes | np.ndarray) -> Any: ...
 
+    def points(self, xyz: np.ndarray) -> list: ...
+
+    def derive(self, base: Any, **fields: Any) -> Any: ...
+
 
 def is_rosbags_msg(msg: Any) -> bool:
     """rosbags messages carry ``__msgtype__``; rclpy ones carry ``_TYPE_SUPPORT`` on the class."""
@@ -45,11 +51,33 @@ class RclpyFactory:
         pkg, kind, name = typename.split("/")
         return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
+    @staticmethod
+    @cache
+    def field_names(typename: str) -> frozenset[str]:
+        return frozenset(RclpyFactory.cls(typename).get_fields_and_field_types())
+
     def new(self, typename: str, **fields: Any) -> Any:
-        msg = self.cls(typename)()
+        # The constructor takes the fields (one pass of the setters instead of defaults, then
+        # assignments: 1.5-2x faster on the per-frame marker path). With ROS_PYTHON_CHECK_FIELDS
+        # unset it silently drops unknown keywords, so they are checked here.
+        if not self.field_names(typename).issuperset(fields):
+            unknown = sorted(set(fields) - self.field_names(typename))
+            raise AttributeError(f"{typename} has no field(s) {unknown}")
+        return self.cls(typename)(**fields)
+
+    def derive(self, base: Any, **fields: Any) -> Any:
+        """A shallow copy of message ``base`` with ``fields`` replaced. Fields not given are the
+        same objects as ``base``'s: assign them, never mutate them in place. Much cheaper than
+        ``new`` for messages with many nested defaults (a Marker builds ~20 sub-messages)."""
+        msg = copy.copy(base)
         for k, v in fields.items():
-            setattr(msg, k, v)
+            setattr(msg, k, v)  # __slots__: an unknown name raises AttributeError
         return msg
+
+    def points(self, xyz: np.ndarray) -> list:
+        """geometry_msgs/Point per row of an N x 3 array (metres)."""
+        point = self.cls("geometry_msgs/msg/Point")
+        return [point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).reshape(-1, 3).tolist()]
 
     def bytes_field(self, data: bytes | np.ndarray) -> Any:
         return data if isinstance(data, bytes) else np.ascontiguousarray(data, dtype=np.uint8).tobytes()
@@ -118,3 +146,12 @@ class RosbagsFactory:
 
     def bytes_field(self, data: bytes | np.ndarray) -> Any:
         return np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes) else np.asarray(data, np.uint8)
+
+    def derive(self, base: Any, **fields: Any) -> Any:
+        """A copy of message ``base`` with ``fields`` replaced (fields not given are shared)."""
+        return dataclasses.replace(base, **fields)
+
+    def points(self, xyz: np.ndarray) -> list:
+        """geometry_msgs/Point per row of an N x 3 array (metres)."""
+        point = self.store.types["geometry_msgs/msg/Point"]
+        return [point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).reshape(-1, 3).tolist()]

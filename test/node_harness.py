@@ -98,14 +98,13 @@ def node_env() -> dict:
 class Client:
     """A test-side rclpy node: publishes stereo frames, collects outputs, calls services."""
 
-    def __init__(self, env: dict, ns: str = ""):
+    def __init__(self, env: dict, ns: str = "", visual: bool = True):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import CameraInfo, Image
-        from vision_msgs.msg import Detection2DArray, Detection3DArray, LabelInfo
-        from visualization_msgs.msg import MarkerArray
+        from vision_msgs.msg import Detection3DArray, LabelInfo
 
         for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE",
                   "FASTDDS_DEFAULT_PROFILES_FILE", "RMW_IMPLEMENTATION"):
@@ -127,14 +126,26 @@ class Client:
         }
         self.det3d, self.det2d, self.markers, self.diags, self.label_info = [], [], [], [], []
         self.det3d_times = []
+        self.tracks = []
         self.node.create_subscription(Detection3DArray, "detections_3d", self._on_det3d, 50)
-        self.node.create_subscription(Detection2DArray, "stereo_centernet/detections_2d",
-                                      lambda m: self.det2d.append(m), 50)
-        self.node.create_subscription(MarkerArray, "stereo_centernet/markers", lambda m: self.markers.append(m), 50)
+        if visual:
+            self.subscribe_visual(tracks=False)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.diags.append(m), 50)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(LabelInfo, "label_info", lambda m: self.label_info.append(m), latched)
+
+    def subscribe_visual(self, tracks: bool = True) -> None:
+        """Subscribe to the outputs the node builds only while subscribed: ``~/detections_2d``,
+        ``~/markers`` and (``tracks``) ``~/tracks``."""
+        from vision_msgs.msg import Detection2DArray
+        from visualization_msgs.msg import MarkerArray
+
+        self.node.create_subscription(Detection2DArray, "stereo_centernet/detections_2d",
+                                      lambda m: self.det2d.append(m), 50)
+        self.node.create_subscription(MarkerArray, "stereo_centernet/markers", lambda m: self.markers.append(m), 50)
+        if tracks:
+            self.node.create_subscription(MarkerArray, "stereo_centernet/tracks", lambda m: self.tracks.append(m), 50)
 
     def _on_det3d(self, m) -> None:
         self.det3d.append(m)
@@ -154,9 +165,10 @@ class Client:
         return cond()
 
     def wait_connected(self, timeout: float = 30.0) -> bool:
-        """Every input topic has a subscriber, and a reliable publisher's subscriber is reliable
-        too: the node (input_reliability auto) re-subscribes reliable once it sees reliable
-        publishers, and a one-shot message sent before that swap would be lost."""
+        """Every input topic has a subscriber, a reliable publisher's subscriber is reliable too
+        (the node, input_reliability auto, re-subscribes reliable once it sees reliable
+        publishers, and a one-shot message sent before that swap would be lost), and each of
+        the client's writers has matched every reader the graph shows."""
         from rclpy.qos import ReliabilityPolicy
 
         def ready() -> bool:
@@ -166,6 +178,10 @@ class Client:
                     return False
                 if p.qos_profile.reliability == ReliabilityPolicy.RELIABLE and any(
                         s.qos_profile.reliability != ReliabilityPolicy.RELIABLE for s in subs):
+                    return False
+                # The graph shows a reader before this writer has matched it (discovery lags under
+                # load): a message published in between never reaches it.
+                if p.get_subscription_count() < len(subs):
                     return False
             return True
 

@@ -81,6 +81,9 @@ def test_pipelined_node_publishes_the_serial_nodes_boxes_frame_by_frame():
     assert {t["pipelined"] for t in t_serial} == {"false"} and {t["pipelined"] for t in t_piped} == {"true"}
     for t in t_serial + t_piped:
         assert 0 < float(t["pipeline_ms"]) <= float(t["processing_ms"]) <= float(t["latency_ms"])
+        # detections_3d goes out inside the frame's processing; the wait before it is its own key
+        assert float(t["pipeline_ms"]) <= float(t["publish_ms"]) <= float(t["latency_ms"])
+        assert float(t["queue_ms"]) >= 0
 
 
 def test_openvino_node_publishes_the_torch_boxes_with_per_frame_timing():

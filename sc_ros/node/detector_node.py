@@ -4,9 +4,10 @@ Inputs (relative, remappable): ``left/image_rect``, ``left/camera_info``,
 ``right/image_rect``, ``right/camera_info``. Outputs: ``detections_3d``
 (vision_msgs/Detection3DArray), ``~/markers`` (MarkerArray), ``~/detections_2d``
 (Detection2DArray, left boxes), ``label_info`` (LabelInfo, transient local),
-``~/debug_image`` (only rendered while subscribed), ``/diagnostics`` and ``~/timing``
+``~/tracks`` (MarkerArray, the tracker's state), ``~/debug_image``, ``/diagnostics`` and ``~/timing``
 (diagnostic_msgs/DiagnosticArray per processed frame, header = the frame's: its own
-pipeline and stage times, for per-frame latency accounting).
+pipeline and stage times, for per-frame latency accounting). ``~/detections_2d``,
+``~/markers``, ``~/tracks`` and ``~/debug_image`` are built only while they have a subscriber.
 
 Threading: subscription callbacks only feed the synchroniser; the newest synchronised set
 goes to a frame pipeline (:mod:`sc_ros.pipeline.staged`). By default one worker runs
@@ -88,6 +89,8 @@ class _Frame:
     t0: float                      # perf_counter when stage 1 took the set
     work: Any                      # the detector's FrameWork (its stage times in work.timing)
     busy_s: float = 0.0            # time in the node's stages
+    t_set: float = 0.0             # perf_counter when the set was completed (before the worker took it)
+    t_out: float = 0.0             # perf_counter when detections_3d was published
 
 
 def _stamp_ns(header: Any) -> int:
@@ -435,7 +438,7 @@ class StereoCenterNetCore:
         runner = self.runner
         for s in sets:
             if runner is not None:
-                runner.submit(s)  # newest wins: a waiting set is replaced and counted as dropped
+                runner.submit((time.perf_counter(), s))  # newest wins: a waiting set is replaced (dropped)
 
     # ---- frame pipeline (sc_ros.pipeline.staged) ---------------------------------------
     @property
@@ -448,15 +451,17 @@ class StereoCenterNetCore:
         self._bad_input("pipeline_exception", f"{type(exc).__name__} in {stage}: {exc}")
         self.log.debug("".join(traceback.format_exception(exc)))
 
-    def _stage_all(self, s: SyncedSet) -> None:
+    def _stage_all(self, item: tuple[float, SyncedSet]) -> None:
         """``pipelined: false``: the three stages in turn on one worker."""
-        f = self._stage_prepare(s)
+        f = self._stage_prepare(item)
         if f is not None:
             self._stage_finish(self._stage_infer(f))
 
-    def _stage_prepare(self, s: SyncedSet) -> _Frame | None:
-        """Stage 1: checks, image conversion, the detector's camera normalisation."""
+    def _stage_prepare(self, item: tuple[float, SyncedSet]) -> _Frame | None:
+        """Stage 1: checks, image conversion, the detector's camera normalisation. ``item``: the
+        perf_counter time the set was completed (its last message's callback) and the set."""
         t0 = time.perf_counter()
+        t_set, s = item
         li_img, ri_img = s.msgs["left_image"], s.msgs["right_image"]
         li, ri = s.msgs["left_info"], s.msgs["right_info"]
         for side, img, info in (("left", li_img, li), ("right", ri_img, ri)):
@@ -485,7 +490,7 @@ class StereoCenterNetCore:
         det = self.detector
         if det is None:
             return None
-        f = _Frame(li_img.header, left, camera, det, t0, det.prepare([left], [right], [camera]))
+        f = _Frame(li_img.header, left, camera, det, t0, det.prepare([left], [right], [camera]), t_set=t_set)
         f.busy_s += time.perf_counter() - t0
         return f
 
@@ -504,13 +509,23 @@ class StereoCenterNetCore:
         self._note_input_plan(f.work.input_plan, camera)
         objects = keep(f.work.results[0], self.classes, self.max_depth)
         ids = marks = None
+        pubs = self.pubs
+        # detections_3d is the product: it goes out first, always. The track state, the 2D boxes
+        # and the markers follow, built only while something subscribes (RViz, ros2 bag record):
+        # the markers are most of the node's own per-frame cost (~200 Point messages at 6 objects).
+        tracks = None
         if self.p["tracking"]:
-            ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]))
-            self.pubs["tracks"].publish(to_track_markers(tracks, header, self.p["marker_lifetime"]))
-        self.pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
-        self.pubs["det2d"].publish(to_detection2d_array(objects, header))
-        self.pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"], tracks=marks))
-        if self.p["publish_debug_image"] and self.pubs["debug"].get_subscription_count() > 0:
+            ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]),
+                                                    all_tracks=pubs["tracks"].get_subscription_count() > 0)
+        pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
+        f.t_out = time.perf_counter()
+        if tracks is not None:
+            pubs["tracks"].publish(to_track_markers(tracks, header, self.p["marker_lifetime"]))
+        if pubs["det2d"].get_subscription_count() > 0:
+            pubs["det2d"].publish(to_detection2d_array(objects, header))
+        if pubs["markers"].get_subscription_count() > 0:
+            pubs["markers"].publish(to_marker_array(objects, header, self.p["marker_lifetime"], tracks=marks))
+        if self.p["publish_debug_image"] and pubs["debug"].get_subscription_count() > 0:
             from sc_ros.node.debug_view import render_debug_image
 
             self.pubs["debug"].publish(array_to_image(render_debug_image(f.left, objects, camera), "rgb8", header))
@@ -527,10 +542,14 @@ class StereoCenterNetCore:
         for this frame (``FrameWork.timing["total"]``); ``processing_ms``: this frame's work in
         the node's stages (conversion, detector, publishing), waits between the pipeline's
         threads excluded; ``latency_ms``:
-        from the set's start of processing to its publication, waits included;
+        from the set's start of processing to its publication, waits included; ``queue_ms``: from
+        the set's completion (the callback of its last message) to its start of processing;
+        ``publish_ms``: from the start of processing to the publication of ``detections_3d``
+        (which goes out before the visual outputs, so it can be below ``processing_ms``);
         ``<stage>_ms``: the detector's stages (``StereoDetector.last_timing``)."""
         values = {"pipeline_ms": f.work.timing["total"], "processing_ms": f.busy_s * 1e3,
-                  "latency_ms": (time.perf_counter() - f.t0) * 1e3}
+                  "latency_ms": (time.perf_counter() - f.t0) * 1e3, "queue_ms": (f.t0 - f.t_set) * 1e3,
+                  "publish_ms": (f.t_out - f.t0) * 1e3}
         for k, v in f.work.timing.items():
             if k != "objects" and not k.startswith(("dropped_", "align_edge")):
                 values[f"{k}_ms"] = v

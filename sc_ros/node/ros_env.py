@@ -5,9 +5,11 @@ No ROS import: this only builds environment dictionaries for child processes.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import random
 import sys
+import tempfile
 from pathlib import Path
 
 from sc_ros.pipeline.resources import package_file
@@ -23,9 +25,40 @@ def shm_profile_path() -> Path:
     return path
 
 
-def unique_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..200 that differs between concurrent runs with high probability."""
-    return random.Random(os.getpid() ^ int.from_bytes(os.urandom(4), "little")).randint(1, 200)
+DOMAIN_IDS = range(1, 201)
+# Per lock folder: the domains this process has handed out, oldest first, with the open lock
+# file that holds each.
+_held_by_dir: dict[Path, dict[int, int]] = {}
+
+
+def unique_domain_id(lock_dir: str | os.PathLike | None = None) -> int:
+    """A ROS_DOMAIN_ID in 1..200 that no other process on this machine holds and that this
+    process has not handed out before (until all are used; then its oldest is reused).
+
+    Each id is held by an exclusive ``flock`` on ``<tmp>/sc_ros_dds_domains/<id>.lock``, kept
+    open until the process exits (the kernel releases it then, also on a crash). A random pick
+    alone let two test runs on one machine, or a test and a leftover process of an earlier one,
+    meet on a domain now and then: a client then took another node's detections for its own."""
+    d = Path(lock_dir) if lock_dir is not None else Path(tempfile.gettempdir()) / "sc_ros_dds_domains"
+    d.mkdir(parents=True, exist_ok=True)
+    _held = _held_by_dir.setdefault(d.resolve(), {})
+    ids = [i for i in DOMAIN_IDS if i not in _held]
+    random.Random(os.getpid() ^ int.from_bytes(os.urandom(4), "little")).shuffle(ids)
+    for i in ids:
+        fd = os.open(d / f"{i}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)  # held by another process
+            continue
+        _held[i] = fd
+        return i
+    if not _held:
+        raise RuntimeError(f"every ROS domain id {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} is held by "
+                           f"another process (lock files in {d})")
+    oldest = next(iter(_held))
+    _held[oldest] = _held.pop(oldest)  # reuse this process's oldest id; it stays held
+    return oldest
 
 
 def localhost_env(domain_id: int | None = None, shm_profile: bool = True, base: dict | None = None) -> dict:

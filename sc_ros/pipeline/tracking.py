@@ -123,12 +123,13 @@ class TrackingStage:
                 return None
             return self._poses[k]
 
-    def step(self, objects: list, stamp_ns: int, use_odometry: bool = True):
-        """(ids, per-object (id, velocity) or None, confirmed tracks) for one frame."""
+    def step(self, objects: list, stamp_ns: int, use_odometry: bool = True, all_tracks: bool = True):
+        """(ids, per-object (id, velocity) or None, confirmed tracks) for one frame; the confirmed
+        tracks (coasting ones included: the ``~/tracks`` state) are None unless ``all_tracks``."""
         pose = self.pose_at(stamp_ns) if use_odometry else None
         with self._lock:
             out = self.tracker.update(objects, stamp_ns * 1e-9, pose)
-            tracks: list[Track] = self.tracker.tracks(pose)
+            tracks: list[Track] | None = self.tracker.tracks(pose) if all_tracks else None
         by_obj = {id(t.detection): t for t in out}
         marks = [(str(by_obj[id(o)].track_id), by_obj[id(o)].velocity) if id(o) in by_obj else None for o in objects]
         return [m[0] if m else "" for m in marks], marks, tracks
