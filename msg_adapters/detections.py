@@ -77,8 +77,12 @@ def _pose(f: MessageFactory, centre: np.ndarray, quat: np.ndarray) -> Any:
                                    z=float(quat[2]), w=float(quat[3])))
 
 
-def _hypothesis(f: MessageFactory, obj: Object3D, pose: Any | None) -> Any:
+def _hypothesis(f: MessageFactory, obj: Object3D, pose: Any | None, proto: Any | None = None) -> Any:
+    """ObjectHypothesisWithPose; ``proto``: a prototype to derive from (``MessageFactory.derive``:
+    its covariance, all zeros, is shared)."""
     hyp = f.new("vision_msgs/msg/ObjectHypothesis", class_id=obj.cls, score=float(obj.score))
+    if proto is not None:
+        return f.derive(proto, hypothesis=hyp, pose=f.derive(proto.pose, pose=pose))
     fields = {"hypothesis": hyp}
     if pose is not None:
         fields["pose"] = f.new("geometry_msgs/msg/PoseWithCovariance", pose=pose)
@@ -91,14 +95,17 @@ def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageF
     ``Detection3D.id`` = ``ids[i]`` (the track id of a confirmed track, else empty)."""
     f = factory or RclpyFactory()
     dets = []
+    # Every detection is derived from one prototype per frame (the header and defaults built once).
+    proto = f.new("vision_msgs/msg/Detection3D", header=header)
+    proto_hyp = f.new("vision_msgs/msg/ObjectHypothesisWithPose")
     for i, obj in enumerate(objects):
         centre, quat, size = box_pose(obj)
         pose = _pose(f, centre, quat)  # one object in both places: serialised by value
         bbox = f.new("vision_msgs/msg/BoundingBox3D", center=pose,
                      size=f.new("geometry_msgs/msg/Vector3", x=float(size[0]), y=float(size[1]),
                                 z=float(size[2])))
-        dets.append(f.new("vision_msgs/msg/Detection3D", header=header, id=ids[i] if ids else "",
-                          results=[_hypothesis(f, obj, pose)], bbox=bbox))
+        dets.append(f.derive(proto, id=ids[i] if ids else "", results=[_hypothesis(f, obj, pose, proto_hyp)],
+                             bbox=bbox))
     return f.new("vision_msgs/msg/Detection3DArray", header=header, detections=dets)
 
 

@@ -119,3 +119,34 @@ def test_rosbags_typestore_hash_matches_upstream():
     store = jazzy_typestore()
     assert store.hash_rihs01("vision_msgs/msg/Detection3DArray") == (
         "RIHS01_793f5eab9595ac1c0da07873cc859db42eae51f0ee76056db8562515d830e018")
+
+
+@pytest.mark.parametrize("flavour", ["rclpy", "rosbags"])
+def test_marker_edges_are_the_box_edges(flavour):
+    """Each LINE_LIST pair is one of the box's 12 edges: 4 of each length l, h and w."""
+    f = RclpyFactory() if flavour == "rclpy" else RosbagsFactory()
+    obj = _objects(3)[2]
+    box = to_marker_array([obj], _header(f), factory=f).markers[1]
+    pts = np.array([[p.x, p.y, p.z] for p in box.points])
+    lengths = np.sort(np.linalg.norm(pts[0:24:2] - pts[1:24:2], axis=1))
+    h, w, l = obj.dims
+    np.testing.assert_allclose(lengths, np.sort(np.repeat([l, h, w], 4)), atol=1e-9)
+    # the heading tick: bottom centre to the middle of the front (+x) bottom edge
+    np.testing.assert_allclose(pts[24], obj.location)
+    heading = np.array([math.cos(obj.rotation_y), 0.0, -math.sin(obj.rotation_y)])
+    np.testing.assert_allclose(pts[25] - pts[24], heading * l / 2, atol=1e-9)
+
+
+@pytest.mark.parametrize("flavour", ["rclpy", "rosbags"])
+def test_factory_derive_and_points(flavour):
+    f = RclpyFactory() if flavour == "rclpy" else RosbagsFactory()
+    base = f.new("visualization_msgs/msg/Marker", header=_header(f), ns="a", id=1)
+    m = f.derive(base, ns="b", id=2)
+    assert (m.ns, m.id, base.ns, base.id) == ("b", 2, "a", 1)  # the base is untouched
+    assert m.header.frame_id == "cam_left_optical"
+    with pytest.raises((AttributeError, TypeError)):
+        f.derive(base, no_such_field=1)
+    with pytest.raises((AttributeError, TypeError)):
+        f.new("visualization_msgs/msg/Marker", no_such_field=1)
+    xyz = np.arange(12, dtype=float).reshape(4, 3)
+    assert [(p.x, p.y, p.z) for p in f.points(xyz)] == [tuple(r) for r in xyz.tolist()]
