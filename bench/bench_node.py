@@ -19,6 +19,9 @@ Two phases on one node: ``node.*`` with a client that subscribes to ``detections
 and ``~/tracks``), then ``node.visual.*`` after the client also subscribes to those (RViz).
 ``*.own_ms_median``: the node's own work per frame outside the detector, from ``~/timing``
 (``processing_ms - pipeline_ms``), which counts the visual outputs that follow ``detections_3d``.
+
+``node.time_to_first_detection_s_cold`` / ``_cached``: a node started as a user starts it (the
+shipped params file), from process start to the first detections received (issue 17: <= 5 s cached).
 """
 
 from __future__ import annotations
@@ -121,7 +124,42 @@ def main() -> None:
     for visual in (False, True):
         rs = [r[1:] for r in rows if r[0] == visual]
         records += _overhead_records("node.visual" if visual else "node", rs, backend, trained, diag, visual)
+    records += _first_detection_records(phases[False][0])
     write_results("node", records)
+
+
+def _first_detection_records(frame: dict) -> list:
+    """Time to first detection: from starting ``stereo_centernet_node`` with the shipped params
+    file (a user's ``ros2 run``) to the receipt of the first Detection3DArray for a KITTI-size
+    set sent as soon as the node subscribes; process start, imports, model load, engine
+    conversion, the first frame and DDS included. Twice on one fresh engine cache folder:
+    cold (the conversion runs), then cached."""
+    from node_harness import Client, NodeProcess, node_env
+
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        for kind in ("cold", "cached"):
+            env = node_env()
+            env.pop("SC_ROS_BACKEND", None)
+            env["SC_ROS_ENGINE_CACHE"] = cache
+            t0 = time.perf_counter()
+            node = NodeProcess(env, {}, extra_args=["--params-file", "config/stereo_centernet.yaml"])
+            client = Client(env, visual=False)
+            try:
+                if not client.wait_connected(300):
+                    raise RuntimeError("node did not subscribe: " + node.output()[-2000:])
+                t_sub = time.perf_counter() - t0
+                client.publish(frame)
+                if not client.spin_until(lambda c=client: c.det3d, 120):
+                    raise RuntimeError("no first detection: " + node.output()[-2000:])
+                out[kind] = (time.perf_counter() - t0, t_sub)
+            finally:
+                client.close()
+                node.stop()
+    return [record(f"node.time_to_first_detection_s_{kind}", v[0], "s", 5.0 if kind == "cached" else None,
+                   "lower", None, subscribed_after_s=v[1], params="config/stereo_centernet.yaml",
+                   note="node process start to the first detections_3d received")
+            for kind, v in out.items()]
 
 
 def _overhead_records(prefix: str, rows: list, backend: str, trained: bool, diag: dict, visual: bool) -> list:
