@@ -103,6 +103,12 @@
     track_car_merge_iou: 0.5
     # A Car velocity within this many standard deviations of zero is published as zero (0 = off).
     track_car_still_sigma: 2.0
+    # A new Car track whose box overlaps a live track's last box by this 2D IoU or more is contested (0 = off).
+    track_car_contested_iou: 0.3
+    # Matched frames before a contested Car track is confirmed.
+    track_car_contested_min_hits: 3
+    # Car tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
+    track_car_box_max_misses: 5
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
@@ -129,6 +135,12 @@
     track_pedestrian_merge_iou: 0.5
     # A Pedestrian velocity within this many standard deviations of zero is published as zero (0 = off).
     track_pedestrian_still_sigma: 2.0
+    # A new Pedestrian track whose box overlaps a live track's last box by this 2D IoU or more is contested (0 = off).
+    track_pedestrian_contested_iou: 0.3
+    # Matched frames before a contested Pedestrian track is confirmed.
+    track_pedestrian_contested_min_hits: 3
+    # Pedestrian tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
+    track_pedestrian_box_max_misses: 5
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
@@ -155,3 +167,9 @@
     track_cyclist_merge_iou: 0.5
     # A Cyclist velocity within this many standard deviations of zero is published as zero (0 = off).
     track_cyclist_still_sigma: 2.0
+    # A new Cyclist track whose box overlaps a live track's last box by this 2D IoU or more is contested (0 = off).
+    track_cyclist_contested_iou: 0.3
+    # Matched frames before a contested Cyclist track is confirmed.
+    track_cyclist_contested_min_hits: 3
+    # Cyclist tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
+    track_cyclist_box_max_misses: 5

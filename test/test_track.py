@@ -254,6 +254,7 @@ def test_duplicate_track_is_merged_into_the_older_one():
     left coasting with its box on the car, is a duplicate: deleted."""
     cfg = TrackerConfig()
     cfg.set("Car", "outlier_iou", 0.0)
+    cfg.set("Car", "contested_iou", 0.0)                         # confirmed on its 2nd hit like any birth
     tr = Tracker(cfg)
     ids = _ids(tr, _outlier_frames(2, 50.0))
     assert ids[11] == [2] and all(f == [1] for f in ids[12:]) and len(tr) == 1
@@ -341,3 +342,37 @@ def test_neighbours_in_a_parked_row_keep_their_ids():
         for o in tr.update(dets, 0.1 * k, T):
             seen.setdefault(o.detection.gt, set()).add(o.track_id)
     assert len(seen) == 5 and all(len(v) == 1 for v in seen.values()), seen
+
+
+def test_contested_birth_is_confirmed_later():
+    """Depth outliers on two frames (the box-only stage off) start a second track whose box is
+    the tracked car's: a contested birth (contested_iou), it needs contested_min_hits (3) hits, so
+    it is never published under its own id and dies at its first miss; an uncontested birth (a
+    car alone) is still confirmed on its 2nd hit."""
+    cfg = TrackerConfig()
+    cfg.set("Car", "outlier_iou", 0.0)
+    tr = Tracker(cfg)
+    ids = _ids(tr, _outlier_frames(2, 50.0))
+    assert ids[10] == ids[11] == [] and all(f == [1] for f in ids[12:]) and len(tr) == 1
+    assert [len(f) for f in _ids(Tracker(), [[boxed(1.0, 20.0)]] * 3)] == [0, 1, 1]
+    cfg.set("Car", "contested_iou", 0.0)
+    assert _ids(Tracker(cfg), _outlier_frames(2, 50.0))[11] == [2]
+
+
+def test_long_coasting_track_takes_no_box_only_match():
+    """A parked car 50 m ahead is missed for 8 frames; then a car 30 m ahead appears on its last
+    image box (a car that drove into the line of sight). Its depth is far outside the gates, so
+    only the box stages could give it the coasting track's id; the track's box is 8 frames old
+    (> box_max_misses = 5): the new car gets a new id. With box_max_misses 10 it takes the
+    parked car's id (the depth-outlier stage)."""
+    frames = [[boxed(-2.0, 50.0)] for _ in range(10)] + [[] for _ in range(8)]
+    box = frames[0][0].box_left
+    for _ in range(4):
+        o = car(-2.0 * 30.0 / 50.0, 30.0)
+        o.box_left = box
+        frames.append([o])
+    ids = _ids(Tracker(), frames)
+    assert ids[9] == [1] and ids[-1] and 1 not in ids[-1]
+    cfg = TrackerConfig()
+    cfg.set("Car", "box_max_misses", 10)
+    assert _ids(Tracker(cfg), frames)[-1] == [1]

@@ -50,6 +50,11 @@ TRACK_PARAM_SPECS = (
                    "detection for it to be a duplicate (deleted; 0 = off)"),
     TrackParamSpec("still_sigma", (0.0, 10.0), "a {cls} velocity within this many standard deviations of zero is "
                    "published as zero (0 = off)"),
+    TrackParamSpec("contested_iou", (0.0, 1.0), "a new {cls} track whose box overlaps a live track's last box by this "
+                   "2D IoU or more is contested (0 = off)"),
+    TrackParamSpec("contested_min_hits", (1, 50), "matched frames before a contested {cls} track is confirmed"),
+    TrackParamSpec("box_max_misses", (0, 100), "{cls} tracks missed for more frames take no box-overlap match "
+                   "(recovery and depth-outlier stages)"),
 )
 
 

@@ -17,7 +17,10 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
 - birth: every detection that matches no track starts a *tentative* track; it becomes
   *confirmed* (published, and given its id) on its ``min_hits``-th matched frame. A tentative
   track that misses more than ``tentative_max_misses`` consecutive frames (default 0: its first
-  miss) is deleted (one false detection makes no track).
+  miss) is deleted (one false detection makes no track). A *contested* birth, one whose left box
+  overlaps a live track's last box by ``contested_iou`` or more (a detection that jumped to the
+  car behind or beside a tracked one, or a second detection of it), is confirmed on its
+  ``contested_min_hits``-th matched frame instead.
 - death: a confirmed track is kept, coasting on its prediction, through up to ``max_misses``
   consecutive frames without a match and deleted at the next miss.
 - duplicates: a track left unmatched whose last left-image box overlaps a matched detection's box
@@ -42,7 +45,9 @@ Association, all classes at once (a pair of different classes is never allowed),
 2. recovery: the detections and tracks left over, with both gates widened by
    ``recover_gate_scale``, and only pairs whose boxes overlap by ``recover_iou`` or more (a track
    whose prediction drifted, e.g. a velocity thrown off by depth noise, is found again by its
-   image box instead of being re-born under a new id).
+   image box instead of being re-born under a new id). Only tracks missed for at most
+   ``box_max_misses`` consecutive frames take part here and in stage 3: an older last box no
+   longer shows where the object is.
 3. depth outliers: a detection still left over whose box overlaps a *confirmed* track's last box
    by ``outlier_iou`` or more, at any 3D distance, is that track seen with a wrong depth (the
    stereo depth of small, far or occluded cars fails by 10-30 m now and then while its image box
@@ -107,6 +112,9 @@ class ClassParams:
     outlier_iou: float = 0.5             # 3rd stage (depth outlier): min IoU with a confirmed track's box (0 = off)
     merge_iou: float = 0.5               # min IoU of a coasting track's last box with a matched detection (0 = off)
     still_sigma: float = 2.0             # a velocity within this many stds of 0 is published as 0 (0 = off)
+    contested_iou: float = 0.3           # a birth whose box overlaps a live track's last box this much (0 = off) ...
+    contested_min_hits: int = 3          # ... is confirmed on this many matched frames instead of min_hits
+    box_max_misses: int = 5              # stages 2 and 3 (box overlap) take tracks missed at most this many frames
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
@@ -180,6 +188,15 @@ def _yaw_to_frame(R: np.ndarray, ry: np.ndarray) -> np.ndarray:
     return np.arctan2(R[2, 2] * s - R[2, 0] * c, R[0, 0] * c - R[0, 2] * s)
 
 
+def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2D IoU (len(a), len(b)) of boxes (x1, y1, x2, y2); 0 where a union is empty."""
+    w = np.minimum(a[:, 2][:, None], b[:, 2]) - np.maximum(a[:, 0][:, None], b[:, 0])
+    h = np.minimum(a[:, 3][:, None], b[:, 3]) - np.maximum(a[:, 1][:, None], b[:, 1])
+    inter = np.maximum(w, 0.0) * np.maximum(h, 0.0)
+    union = ((a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1]))[:, None] + (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]) - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
 def _wrap(a):
     return (np.asarray(a, np.float64) + np.pi) % (2 * np.pi) - np.pi
 
@@ -208,6 +225,7 @@ class Tracker:
         self.dims = np.zeros((0, 3))
         self.score = np.zeros(0)
         self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
+        self.contested = np.zeros(0, bool)  # born overlapping a live track (contested_iou)
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
         self._cls_idx = np.zeros(0, np.int64)    # row of each track's class in the parameter table
         self.last_stamp: float | None = None
@@ -223,15 +241,20 @@ class Tracker:
 
     def _confirmed_mask(self, pm: dict | None = None) -> np.ndarray:
         pm = pm if pm is not None else {c: self.config.params(c) for c in set(self.cls)}
-        mh = np.array([pm[c].min_hits for c in self.cls], np.int64)
+        mh = np.array([pm[c].contested_min_hits if k else pm[c].min_hits for c, k in zip(self.cls, self.contested)],
+                      np.int64).reshape(len(self.cls))
         return self.hits >= mh
+
+    def _min_hits(self, par: np.ndarray) -> np.ndarray:
+        """Matched frames each track needs to be confirmed (``par``: its parameter rows)."""
+        return np.where(self.contested, par[:, _F["contested_min_hits"]], par[:, _F["min_hits"]])
 
     def _keep(self, m: np.ndarray) -> None:
         self.x, self.P, self.ids, self.hits = self.x[m], self.P[m], self.ids[m], self.hits[m]
         self._cls_idx = self._cls_idx[m]
         self.misses, self.y, self.dims, self.score, self.vote = (self.misses[m], self.y[m], self.dims[m],
                                                                  self.score[m], self.vote[m])
-        self.box = self.box[m]
+        self.box, self.contested = self.box[m], self.contested[m]
         self.cls = [c for c, k in zip(self.cls, m) if k]
 
     # ----------------------------------------------------------------- frames
@@ -293,13 +316,7 @@ class Tracker:
         S01 = self.P[:, 0, 1] + Rm[:, 0, 1][:, None]
         S11 = self.P[:, 1, 1] + Rm[:, 1, 1][:, None]
         m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
-        tb = self.box
-        w = np.minimum(box[:, 2][:, None], tb[:, 2]) - np.maximum(box[:, 0][:, None], tb[:, 0])
-        h = np.minimum(box[:, 3][:, None], tb[:, 3]) - np.maximum(box[:, 1][:, None], tb[:, 1])
-        inter = np.maximum(w, 0.0) * np.maximum(h, 0.0)
-        union = ((box[:, 2] - box[:, 0]) * (box[:, 3] - box[:, 1]))[:, None] + (tb[:, 2] - tb[:, 0]) * (
-            tb[:, 3] - tb[:, 1]) - inter
-        iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+        iou = _box_iou(box, self.box)
         return {"d_gate": d_gate, "m2": m2, "iou": iou, "same": dcls[:, None] == self._cls_idx}
 
     @staticmethod
@@ -393,7 +410,7 @@ class Tracker:
             if len(free_d):
                 taken = np.zeros(nt, bool)
                 taken[det_track[det_track >= 0]] = True
-                free_t = np.nonzero(~taken)[0]
+                free_t = np.nonzero(~taken & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
                 if len(free_t):
                     c2 = self._cost(terms, dpar, free_d, free_t, True)
                     c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
@@ -406,7 +423,8 @@ class Tracker:
             if len(free_d):
                 taken = np.zeros(nt, bool)
                 taken[det_track[det_track >= 0]] = True
-                free_t = np.nonzero(~taken & (self.hits >= tpar[:, _F["min_hits"]]))[0]
+                free_t = np.nonzero(~taken & (self.hits >= self._min_hits(tpar))
+                                    & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
                 if len(free_t):
                     io = iou[np.ix_(free_d, free_t)]
                     ok = (io >= dpar[free_d, _F["outlier_iou"]][:, None]) & (
@@ -477,7 +495,7 @@ class Tracker:
         if nt:
             unmatched = track_det < 0
             self.misses[unmatched] += 1
-            conf = self.hits >= tpar[:, _F["min_hits"]]
+            conf = self.hits >= self._min_hits(tpar)
             maxm = np.where(conf, tpar[:, _F["max_misses"]], tpar[:, _F["tentative_max_misses"]])
             dead = unmatched & ((self.misses > maxm) | dup)
             if dead.any():
@@ -502,10 +520,19 @@ class Tracker:
             self.dims = np.concatenate([self.dims, dims[new]])
             self.score = np.concatenate([self.score, score[new]])
             self.vote = np.concatenate([self.vote, np.ones(len(new))])
+            # a birth whose box overlaps a live track's last box by contested_iou is contested
+            ci = dpar[new, _F["contested_iou"]]
+            nl = len(self.box)                                  # the live tracks, before the births
+            if nl and np.any(ci > 0):
+                io = np.where(dcls[new][:, None] == self._cls_idx[None, :nl], _box_iou(box[new], self.box), 0.0)
+                cont = (ci > 0) & (io.max(axis=1) >= ci)
+            else:
+                cont = np.zeros(len(new), bool)
+            self.contested = np.concatenate([self.contested, cont])
             self.box = np.concatenate([self.box, box[new]])
             track_det = np.concatenate([track_det, new])
 
-        conf = self.hits >= tab[self._cls_idx, _F["min_hits"]]
+        conf = self.hits >= self._min_hits(tab[self._cls_idx])
         idx = np.nonzero(conf & (track_det >= 0))[0]
         return self._tracks(idx, Rc, tc, conf, [objs[track_det[i]] for i in idx])
 
