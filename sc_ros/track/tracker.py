@@ -274,7 +274,7 @@ class Tracker:
         cached while the config's values do not change."""
         cfg = self.config
         key = tuple(classes)
-        vals = tuple(tuple(getattr(cfg.params(c), f) for f in CLASS_PARAM_NAMES) for c in classes)
+        vals = tuple(tuple(cfg.params(c).__dict__.values()) for c in classes)     # the fields, in order
         if self._ptab is None or self._ptab[0] != key or self._ptab[1] != vals:
             self._ptab = (key, vals, {c: k for k, c in enumerate(classes)}, np.array(vals, np.float64).reshape(
                 len(classes), len(CLASS_PARAM_NAMES)))
