@@ -172,13 +172,13 @@ def test_approximate_sync_pairs_jittered_stamps(checkpoint):
     client = Client(env)
     try:
         assert client.wait_connected(60)
-        for i in range(4):
+        for i in range(4):  # one set at a time: a set sent while the node is busy would be dropped
             client.publish(stereo_frame(600 + i, jitter_ns=3_000_000))
-            client.spin(0.3)
-        assert client.spin_until(lambda: len(client.det3d) >= 3, 15), node.output()[-2000:]
-        stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in client.det3d}
-        want = {divmod(1_700_000_000_000_000_000 + (600 + i) * 100_000_000, 1_000_000_000) for i in range(4)}
-        assert len(stamps & want) >= 3
+            assert client.spin_until(lambda i=i: len(client.det3d) > i, 60), node.output()[-2000:]
+        stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in client.det3d]
+        # every set paired, each output stamped with its left image
+        assert stamps == [divmod(1_700_000_000_000_000_000 + (600 + i) * 100_000_000, 1_000_000_000)
+                          for i in range(4)]
     finally:
         client.close()
         node.stop()
@@ -194,9 +194,10 @@ def test_flooding_keeps_latency_bounded_and_counts_drops(tmp_path):
     try:
         assert client.wait_connected(60)
         sent = {}
-        t_end = time.monotonic() + 6.0
+        # At least 6 s of input, and on until 4 outputs are out (a loaded machine takes longer per frame).
+        t0 = time.monotonic()
         seq = 700
-        while time.monotonic() < t_end:
+        while time.monotonic() < t0 + 6.0 or (len(client.det3d) < 4 and time.monotonic() < t0 + 120.0):
             now = time.time_ns()
             f = stereo_frame(seq, 1280, 384, stamp_ns=now)
             sent[now] = seq
