@@ -83,7 +83,7 @@ def main() -> None:
                 kv.key: kv.value for kv in m.status[0].values}
 
         client.node.create_subscription(DiagnosticArray, "stereo_centernet/timing", on_timing, 50)
-        rows = []  # (visual, tracking, e2e ms, pipeline ms, objects)
+        rows = []  # one dict per measured frame (ms, ~/timing's keys where they come from there)
         backend = "?"
         try:
             assert client.wait_connected(300), node.output()  # a cold engine conversion comes first
@@ -107,11 +107,11 @@ def main() -> None:
                         raise RuntimeError(f"no ~/timing for frame {stamp}: " + node.output()[-2000:])
                     if i >= 2:  # the first frames warm up the model (and, in phase 2, the new readers)
                         tm = timing[stamp]
-                        rows.append((visual, tracking, (client.det3d_times[-1] - t_pub) / 1e6,
-                                     float(tm["pipeline_ms"]), len(client.det3d[-1].detections),
-                                     float(tm["processing_ms"]) - float(tm["pipeline_ms"]),
-                                     float(tm["queue_ms"]) + float(tm["publish_ms"]), float(tm["queue_ms"])))
-                        backend = timing[stamp].get("backend", "?")
+                        row = {k: float(tm[k]) for k in ("pipeline_ms", "processing_ms", "queue_ms", "publish_ms")}
+                        rows.append(dict(row, visual=visual, tracking=tracking,
+                                         e2e_ms=(client.det3d_times[-1] - t_pub) / 1e6,
+                                         objects=len(client.det3d[-1].detections)))
+                        backend = tm.get("backend", "?")
                     client.spin(0.2)
             client.spin(1.0)
             diag = client.last_diag_values()
@@ -122,7 +122,7 @@ def main() -> None:
             node.stop()
     records = []
     for visual in (False, True):
-        rs = [r[1:] for r in rows if r[0] == visual]
+        rs = [r for r in rows if r["visual"] == visual]
         records += _overhead_records("node.visual" if visual else "node", rs, backend, trained, diag, visual)
     records += _first_detection_records(phases[False][0])
     write_results("node", records)
@@ -162,24 +162,30 @@ def _first_detection_records(frame: dict) -> list:
             for kind, v in out.items()]
 
 
-def _overhead_records(prefix: str, rows: list, backend: str, trained: bool, diag: dict, visual: bool) -> list:
-    """Median / p95 / min overhead of (tracking, e2e ms, pipeline ms, objects, own ms, queue + latency
-    ms, queue ms) rows, paired per frame."""
-    over = sorted(e - p for _, e, p, *_ in rows)  # paired per frame
-    on = [e - p for t, e, p, *_ in rows if t]
-    off = [e - p for t, e, p, *_ in rows if not t]
-    own_on = [r[4] for r in rows if r[0]]
-    own_off = [r[4] for r in rows if not r[0]]
+def _overhead_records(prefix: str, rows: list[dict], backend: str, trained: bool, diag: dict, visual: bool) -> list:
+    """Median / p95 / min overhead of the frames ``rows``, paired per frame: each frame's
+    end-to-end latency minus its own pipeline time."""
+    def over_of(r: dict) -> float:
+        return r["e2e_ms"] - r["pipeline_ms"]
+
+    def own_of(r: dict) -> float:
+        return r["processing_ms"] - r["pipeline_ms"]
+
+    over = sorted(over_of(r) for r in rows)
+    on = [over_of(r) for r in rows if r["tracking"]]
+    off = [over_of(r) for r in rows if not r["tracking"]]
+    own_on = [own_of(r) for r in rows if r["tracking"]]
+    own_off = [own_of(r) for r in rows if not r["tracking"]]
     # Outside the node's processing (e2e - queue_ms - publish_ms): both DDS legs, (de)serialisation
     # and the callbacks up to the synchroniser.
-    outside = [r[1] - r[5] for r in rows]
+    outside = [r["e2e_ms"] - r["queue_ms"] - r["publish_ms"] for r in rows]
     med = statistics.median(over)
     p95 = over[int(0.95 * (len(over) - 1))]
-    detail = dict(frames=len(rows), e2e_ms_median=statistics.median(r[1] for r in rows),
-                  pipeline_ms_median=statistics.median(r[2] for r in rows),
-                  objects_per_frame=statistics.median(r[3] for r in rows),
+    detail = dict(frames=len(rows), e2e_ms_median=statistics.median(r["e2e_ms"] for r in rows),
+                  pipeline_ms_median=statistics.median(r["pipeline_ms"] for r in rows),
+                  objects_per_frame=statistics.median(r["objects"] for r in rows),
                   transport_ms_median=statistics.median(outside),
-                  queue_ms_median=statistics.median(r[6] for r in rows),
+                  queue_ms_median=statistics.median(r["queue_ms"] for r in rows),
                   diag_pipeline_ms_median=float(diag.get("pipeline_ms_median", "nan")), backend=backend,
                   trained_model=trained, size="1280x384", paired="per frame, by stamp (~/timing)",
                   subscribed="detections_3d, ~/timing, ~/markers, ~/detections_2d, ~/tracks" if visual
@@ -204,6 +210,7 @@ def _overhead_records(prefix: str, rows: list, backend: str, trained: bool, diag
         record(f"{prefix}.tracking_on.own_ms_median", statistics.median(own_on), "ms", None, "lower", None),
         record(f"{prefix}.tracking_off.own_ms_median", statistics.median(own_off), "ms", None, "lower", None),
     ]
+
 
 if __name__ == "__main__":
     main()

@@ -77,16 +77,14 @@ def _pose(f: MessageFactory, centre: np.ndarray, quat: np.ndarray) -> Any:
                                    z=float(quat[2]), w=float(quat[3])))
 
 
-def _hypothesis(f: MessageFactory, obj: Object3D, pose: Any | None, proto: Any | None = None) -> Any:
-    """ObjectHypothesisWithPose; ``proto``: a prototype to derive from (``MessageFactory.derive``:
-    its covariance, all zeros, is shared)."""
-    hyp = f.new("vision_msgs/msg/ObjectHypothesis", class_id=obj.cls, score=float(obj.score))
-    if proto is not None:
-        return f.derive(proto, hypothesis=hyp, pose=f.derive(proto.pose, pose=pose))
-    fields = {"hypothesis": hyp}
+def _hypothesis(f: MessageFactory, proto: Any, obj: Object3D, pose: Any | None = None) -> Any:
+    """ObjectHypothesisWithPose of ``obj`` derived from the frame's default ``proto``
+    (``MessageFactory.derive``: its all-zero covariance is shared); ``pose``: the object's
+    Pose, or None to keep the default."""
+    fields = {"hypothesis": f.new("vision_msgs/msg/ObjectHypothesis", class_id=obj.cls, score=float(obj.score))}
     if pose is not None:
-        fields["pose"] = f.new("geometry_msgs/msg/PoseWithCovariance", pose=pose)
-    return f.new("vision_msgs/msg/ObjectHypothesisWithPose", **fields)
+        fields["pose"] = f.derive(proto.pose, pose=pose)
+    return f.derive(proto, **fields)
 
 
 def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageFactory | None = None,
@@ -104,7 +102,7 @@ def to_detection3d_array(objects: list[Object3D], header: Any, factory: MessageF
         bbox = f.new("vision_msgs/msg/BoundingBox3D", center=pose,
                      size=f.new("geometry_msgs/msg/Vector3", x=float(size[0]), y=float(size[1]),
                                 z=float(size[2])))
-        dets.append(f.derive(proto, id=ids[i] if ids else "", results=[_hypothesis(f, obj, pose, proto_hyp)],
+        dets.append(f.derive(proto, id=ids[i] if ids else "", results=[_hypothesis(f, proto_hyp, obj, pose)],
                              bbox=bbox))
     return f.new("vision_msgs/msg/Detection3DArray", header=header, detections=dets)
 
@@ -126,13 +124,14 @@ def to_detection2d_array(objects: list[Object3D], header: Any, factory: MessageF
     """Detection2DArray of the left-image boxes (pixels; centre + size, theta 0)."""
     f = factory or RclpyFactory()
     dets = []
+    proto_hyp = f.new("vision_msgs/msg/ObjectHypothesisWithPose")
     for obj in objects:
         x1, y1, x2, y2 = obj.box_left
         centre = f.new("vision_msgs/msg/Pose2D",
                        position=f.new("vision_msgs/msg/Point2D", x=float((x1 + x2) / 2), y=float((y1 + y2) / 2)),
                        theta=0.0)
         bbox = f.new("vision_msgs/msg/BoundingBox2D", center=centre, size_x=float(x2 - x1), size_y=float(y2 - y1))
-        dets.append(f.new("vision_msgs/msg/Detection2D", header=header, results=[_hypothesis(f, obj, None)],
+        dets.append(f.new("vision_msgs/msg/Detection2D", header=header, results=[_hypothesis(f, proto_hyp, obj)],
                           bbox=bbox))
     return f.new("vision_msgs/msg/Detection2DArray", header=header, detections=dets)
 
@@ -218,7 +217,7 @@ def to_track_markers(tracks: list, header: Any, lifetime_s: float = 0.0, factory
     markers = [f.derive(proto, action=DELETEALL)]
     for t, obj, box, label in zip(tracks, boxes, inner[0::2], inner[1::2]):
         tid = int(t.track_id)
-        markers += [f.derive(box, ns="tracks", id=tid),
-                    f.derive(label, ns="track_ids", id=tid, text=f"{t.cls} #{t.track_id} {t.speed:.1f} m/s"),
-                    _arrow(f, proto, "velocity", tid, box_pose(obj)[0], t.velocity, label.color)]
+        box.ns, box.id = "tracks", tid  # built above for this array alone: set in place
+        label.ns, label.id, label.text = "track_ids", tid, f"{t.cls} #{t.track_id} {t.speed:.1f} m/s"
+        markers += [box, label, _arrow(f, proto, "velocity", tid, box_pose(obj)[0], t.velocity, label.color)]
     return f.new("visualization_msgs/msg/MarkerArray", markers=markers)

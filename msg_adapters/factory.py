@@ -37,6 +37,11 @@ class MessageFactory(Protocol):
     def derive(self, base: Any, **fields: Any) -> Any: ...
 
 
+def _points(point: type, xyz: np.ndarray) -> list:
+    """``point(x=, y=, z=)`` per row of an N x 3 array (either flavour's Point class)."""
+    return [point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).reshape(-1, 3).tolist()]
+
+
 def is_rosbags_msg(msg: Any) -> bool:
     """rosbags messages carry ``__msgtype__``; rclpy ones carry ``_TYPE_SUPPORT`` on the class."""
     return hasattr(msg, "__msgtype__")
@@ -76,8 +81,7 @@ class RclpyFactory:
 
     def points(self, xyz: np.ndarray) -> list:
         """geometry_msgs/Point per row of an N x 3 array (metres)."""
-        point = self.cls("geometry_msgs/msg/Point")
-        return [point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).reshape(-1, 3).tolist()]
+        return _points(self.cls("geometry_msgs/msg/Point"), xyz)
 
     def bytes_field(self, data: bytes | np.ndarray) -> Any:
         return data if isinstance(data, bytes) else np.ascontiguousarray(data, dtype=np.uint8).tobytes()
@@ -153,5 +157,4 @@ class RosbagsFactory:
 
     def points(self, xyz: np.ndarray) -> list:
         """geometry_msgs/Point per row of an N x 3 array (metres)."""
-        point = self.store.types["geometry_msgs/msg/Point"]
-        return [point(x=x, y=y, z=z) for x, y, z in np.asarray(xyz, dtype=np.float64).reshape(-1, 3).tolist()]
+        return _points(self.store.types["geometry_msgs/msg/Point"], xyz)
