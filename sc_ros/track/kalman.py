@@ -46,6 +46,21 @@ def _unit_noise(dt: float) -> tuple[np.ndarray, np.ndarray]:
     return tpos, tyaw
 
 
+@functools.lru_cache(maxsize=8)
+def _predict_maps(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear maps of one prediction over ``dt`` (read-only): ``F^T`` (6, 6) for row states,
+    ``(F kron F)^T`` (36, 36) so that a flattened ``P`` row times it is ``F P F^T`` flattened, and
+    the unit noises stacked (2, 36) so that ``(q_pos, q_yaw)`` rows times it is ``Q`` flattened.
+    One matrix product each over every track: a frame's prediction is three BLAS calls instead
+    of a dozen block operations on strided (N, 3, 3) views."""
+    F = transition(dt)
+    tpos, tyaw = _unit_noise(dt)
+    maps = F.T.copy(), np.kron(F, F).T.copy(), np.stack([tpos.reshape(-1), tyaw.reshape(-1)])
+    for m in maps:
+        m.flags.writeable = False
+    return maps
+
+
 def process_noise(dt: float, q_pos: np.ndarray, q_yaw: np.ndarray) -> np.ndarray:
     """Process noise Q (N, 6, 6) over ``dt`` seconds for per-track densities ``q_pos`` (N,)
     (m^2/s^3, shared by x and z) and ``q_yaw`` (N,) (rad^2/s^3)."""
@@ -56,16 +71,14 @@ def process_noise(dt: float, q_pos: np.ndarray, q_yaw: np.ndarray) -> np.ndarray
 
 def predict(x: np.ndarray, P: np.ndarray, dt: float, q_pos: np.ndarray, q_yaw: np.ndarray):
     """Predicted (x, P) after ``dt`` seconds: ``x' = F x``, ``P' = F P F^T + Q``.
-    ``x`` (N, 6), ``P`` (N, 6, 6). F P F^T is written out by 3x3 blocks (F = [[I, dt I], [0, I]])."""
-    x_new = x.copy()
-    x_new[:, :3] += dt * x[:, 3:]
-    P_new = P.copy()
-    A, B, C, D = P[:, :3, :3], P[:, :3, 3:], P[:, 3:, :3], P[:, 3:, 3:]
-    P_new[:, :3, :3] = A + dt * (B + C) + (dt * dt) * D
-    P_new[:, :3, 3:] = B + dt * D
-    P_new[:, 3:, :3] = C + dt * D
-    P_new += process_noise(dt, q_pos, q_yaw)
-    return x_new, P_new
+    ``x`` (N, 6), ``P`` (N, 6, 6); ``q_pos``, ``q_yaw`` (N,) as in ``process_noise``."""
+    n = len(x)
+    Ft, FFt, units = _predict_maps(round(float(dt), 9))    # cached per dt (to the ns)
+    q = np.empty((n, 2))
+    q[:, 0], q[:, 1] = q_pos, q_yaw
+    # Q has no entry where both densities do: the product adds exact zeros, so it is the same Q
+    P_new = P.reshape(n, STATE_DIM * STATE_DIM) @ FFt + q @ units
+    return x @ Ft, P_new.reshape(n, STATE_DIM, STATE_DIM)
 
 
 def innovation_cov(P: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -73,19 +86,25 @@ def innovation_cov(P: np.ndarray, R: np.ndarray) -> np.ndarray:
     return P[:, :3, :3] + R
 
 
+# Cofactor C[r, c] of a 3x3 matrix M flattened row-major (entry 3 r + c) as the difference of two
+# products of entries, C = M[i0] M[i1] - M[i2] M[i3]: the rows of _CO are (i0, i1, i2, i3) for
+# each of the nine cofactors, flattened so that one gather fetches every factor.
+_CO = np.array([[4, 5, 3, 2, 0, 1, 1, 2, 0],
+                [8, 6, 7, 7, 8, 6, 5, 3, 4],
+                [5, 3, 4, 1, 2, 0, 2, 0, 1],
+                [7, 8, 6, 8, 6, 7, 4, 5, 3]]).reshape(-1)
+
+
 def inv3(S: np.ndarray) -> np.ndarray:
-    """Inverses of the 3x3 matrices ``S`` (N, 3, 3), in closed form (the adjugate over the
-    determinant): a batched LAPACK solve costs several times more at these sizes."""
-    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 0, 2]
-    d, e, f = S[:, 1, 0], S[:, 1, 1], S[:, 1, 2]
-    g, h, i = S[:, 2, 0], S[:, 2, 1], S[:, 2, 2]
-    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
-    inv = np.empty_like(S)
-    det = a * A + b * B + c * C
-    inv[:, 0, 0], inv[:, 1, 0], inv[:, 2, 0] = A, B, C
-    inv[:, 0, 1], inv[:, 1, 1], inv[:, 2, 1] = c * h - b * i, a * i - c * g, b * g - a * h
-    inv[:, 0, 2], inv[:, 1, 2], inv[:, 2, 2] = b * f - c * e, c * d - a * f, a * e - b * d
-    return inv / det[:, None, None]
+    """Inverses of the 3x3 matrices ``S`` (N, 3, 3), in closed form (the adjugate = the
+    transposed cofactors, over the determinant): a batched LAPACK solve costs several times more
+    at these sizes, and one gather of the flattened matrices gives every cofactor's factors."""
+    n = len(S)
+    m = S.reshape(n, 9)
+    g = m.take(_CO, axis=1).reshape(n, 4, 9)
+    cof = g[:, 0] * g[:, 1] - g[:, 2] * g[:, 3]                             # (N, 9), row-major
+    det = m[:, 0] * cof[:, 0] + m[:, 1] * cof[:, 1] + m[:, 2] * cof[:, 2]     # along the first row
+    return (cof / det[:, None]).reshape(n, 3, 3).transpose(0, 2, 1)
 
 
 def update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):

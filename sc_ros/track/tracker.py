@@ -151,6 +151,8 @@ class TrackerConfig:
 CLASS_PARAM_NAMES = tuple(f.name for f in fields(ClassParams))
 _F = {name: k for k, name in enumerate(CLASS_PARAM_NAMES)}     # column of each field in a parameter table
 _NO_BOX = np.zeros(4)
+_XZ3, _XZ6 = np.array([0, 1, 4]), np.array([0, 1, 7])   # (0,0), (0,1), (1,1) of flattened 3x3 / 6x6
+_V6 = np.array([21, 22, 28])                            # (3,3), (3,4), (4,4) of a flattened 6x6
 
 
 @dataclass
@@ -197,8 +199,80 @@ def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
+def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2D IoU (K,) of boxes ``a[k]`` and ``b[k]`` (K, 4) (x1, y1, x2, y2), pair by pair: the same
+    expressions as ``_box_iou``'s entries; 0 where a union is empty."""
+    a0, a1, a2, a3 = a.T
+    b0, b1, b2, b3 = b.T
+    w = np.minimum(a2, b2) - np.maximum(a0, b0)
+    h = np.minimum(a3, b3) - np.maximum(a1, b1)
+    inter = np.maximum(w, 0.0) * np.maximum(h, 0.0)
+    union = (a2 - a0) * (a3 - a1) + (b2 - b0) * (b3 - b1) - inter
+    pos = union > 0
+    if pos.all():
+        return inter / union
+    return np.where(pos, inter / np.where(pos, union, 1.0), 0.0)
+
+
 def _wrap(a):
     return (np.asarray(a, np.float64) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass
+class _Detections:
+    """One frame's detections (those of ``min_score`` or more), each row one detection: class
+    row in the parameter table ``cls`` (D,) and its parameters ``par`` (D, F); location ``loc``
+    (D, 3) m and measurement ``z`` (D, 3) (x m, z m, yaw rad) in the tracking frame; left box
+    ``box`` (D, 4) px; ``score``; ``dims`` (D, 3) m; measurement noise ``R`` (D, 3, 3); metric
+    association gate ``gate`` (D,) m."""
+
+    objs: list
+    names: list[str]
+    cls: np.ndarray
+    par: np.ndarray
+    loc: np.ndarray
+    z: np.ndarray
+    box: np.ndarray
+    score: np.ndarray
+    dims: np.ndarray
+    R: np.ndarray
+    gate: np.ndarray
+
+
+@dataclass
+class _Pairs:
+    """Candidate (detection ``d``, track ``t``) pairs of a frame, (K,) each, in (d, t) order:
+    the detection's parameters ``par`` (K, F); ground-plane distance over the metric gate
+    ``d_gate``; Mahalanobis distance over ``gate_sigma`` ``m`` (0 where gate_sigma = 0); 2D IoU of
+    the detection's box with the track's last box ``iou`` and its cost ``box_cost`` =
+    ``iou_weight * (1 - iou)``."""
+
+    d: np.ndarray
+    t: np.ndarray
+    par: np.ndarray
+    d_gate: np.ndarray
+    m: np.ndarray
+    iou: np.ndarray
+    box_cost: np.ndarray
+    mahalanobis: bool = False               # every pair's class has gate_sigma > 0
+    _widened: np.ndarray | None = None
+
+    def cost(self, widen: bool) -> np.ndarray:
+        """Association cost (K,) (inf: not allowed): the Mahalanobis distance in gate units (or
+        the metric distance where gate_sigma = 0) plus ``iou_weight * (1 - IoU)``; ``widen``: both
+        gates times ``recover_gate_scale`` (stage 2 and the duplicates, which share it)."""
+        if widen and self._widened is not None:
+            return self._widened
+        m, dg = self.m, self.d_gate
+        if widen:
+            sc = self.par[:, _F["recover_gate_scale"]]
+            m, dg = m / sc, dg / sc
+        ok = (dg <= 1.0) & (m <= 1.0)
+        dist = m if self.mahalanobis else np.where(self.par[:, _F["gate_sigma"]] > 0, m, dg)
+        cost = np.where(ok, dist + self.box_cost, np.inf)
+        if widen:
+            self._widened = cost
+        return cost
 
 
 class Tracker:
@@ -210,6 +284,7 @@ class Tracker:
         self.config = config or TrackerConfig()
         self._next_id = 1
         self._ptab = None
+        self._plain_gates = False
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -278,6 +353,12 @@ class Tracker:
         if self._ptab is None or self._ptab[0] != key or self._ptab[1] != vals:
             self._ptab = (key, vals, {c: k for k, c in enumerate(classes)}, np.array(vals, np.float64).reshape(
                 len(classes), len(CLASS_PARAM_NAMES)))
+            tab = self._ptab[3]
+            # every class gates on the Mahalanobis distance, with metric gates > 0 at any depth
+            # and a widening > 0: then _pairs skips the per-pair cases for the other settings
+            self._plain_gates = bool(np.all(tab[:, _F["gate_sigma"]] > 0) and np.all(tab[:, _F["gate_m"]] > 0)
+                                     and np.all(tab[:, _F["gate_per_m"]] >= 0)
+                                     and np.all(tab[:, _F["recover_gate_scale"]] > 0))
         return self._ptab[2], self._ptab[3]
 
     @staticmethod
@@ -304,40 +385,74 @@ class Tracker:
         R[:, 2, 2] = par[:, _F["sigma_yaw_rad"]] ** 2
         return R
 
-    def _pair_terms(self, z, Rm, loc_cam, box, dcls, dpar):
-        """Every detection against every track, (D, T) arrays: ground-plane distance over the
-        metric gate ``d_gate``, squared Mahalanobis distance ``m2`` (S = P + R in x, z), 2D IoU
-        with the track's last box ``iou``, same class ``same``."""
-        r0 = z[:, 0][:, None] - self.x[:, 0]
-        r1 = z[:, 1][:, None] - self.x[:, 1]
-        gate = dpar[:, _F["gate_m"]] + dpar[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
-        d_gate = np.sqrt(r0 * r0 + r1 * r1) / gate[:, None]
-        S00 = self.P[:, 0, 0] + Rm[:, 0, 0][:, None]             # S = P + R (x, z)
-        S01 = self.P[:, 0, 1] + Rm[:, 0, 1][:, None]
-        S11 = self.P[:, 1, 1] + Rm[:, 1, 1][:, None]
+    def _detections(self, objs: list, names: list[str], cidx: dict[str, int], tab: np.ndarray, Rc: np.ndarray,
+                    tc: np.ndarray) -> _Detections:
+        """This frame's detections ``objs`` (of classes ``names``) in the tracking frame of the
+        camera-to-tracking rotation ``Rc`` and translation ``tc`` (m)."""
+        n = len(objs)
+        cls = np.array([cidx[c] for c in names], np.int64)
+        par = tab[cls]
+        loc_cam = np.array([o.location for o in objs], np.float64).reshape(n, 3)
+        loc = loc_cam @ Rc.T + tc
+        yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
+        z = np.empty((n, 3))
+        z[:, 0], z[:, 1], z[:, 2] = loc[:, 0], loc[:, 2], yaw
+        box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
+        score = np.array([float(o.score) for o in objs], np.float64)
+        dims = np.array([o.dims for o in objs], np.float64).reshape(n, 3)
+        R = self._meas_noise(par, loc_cam, Rc[::2, ::2])                  # x-z block of the rotation
+        gate = par[:, _F["gate_m"]] + par[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
+        return _Detections(objs, names, cls, par, loc, z, box, score, dims, R, gate)
+
+    def _pairs(self, det: _Detections) -> _Pairs:
+        """The detection-track pairs that some stage's gates may let through (same class, within
+        the metric gate widened by ``recover_gate_scale`` where that widens it) and their terms:
+        every other pair is forbidden in every gated stage, so the costs are computed for a few
+        pairs per detection instead of all D x T (the terms of a pair are the same expressions)."""
+        r0 = det.z[:, 0][:, None] - self.x[:, 0]
+        r1 = det.z[:, 1][:, None] - self.x[:, 1]
+        d2 = r0 * r0 + r1 * r1
+        sc = det.par[:, _F["recover_gate_scale"]]
+        reach = det.gate * np.maximum(sc, 1.0)
+        # a pair within a gate in floating point is within this squared reach (a margin far above
+        # the rounding); a gate or scale <= 0 lets any distance through (see _Pairs.cost)
+        reach2 = reach * reach * (1.0 + 1e-9)
+        if not self._plain_gates:
+            reach2 = np.where((det.gate > 0) & (sc > 0), reach2, np.inf)
+        d, t = np.nonzero((d2 <= reach2[:, None]) & (det.cls[:, None] == self._cls_idx))
+        r0, r1 = r0[d, t], r1[d, t]
+        Sd = det.R.reshape(len(det.R), 9)[d[:, None], _XZ3]               # R (x, z): 00, 01, 11
+        St = self.P.reshape(len(self.P), 36)[t[:, None], _XZ6]            # P (x, z): 00, 01, 11
+        S00 = St[:, 0] + Sd[:, 0]                                         # S = P + R (x, z)
+        S01 = St[:, 1] + Sd[:, 1]
+        S11 = St[:, 2] + Sd[:, 2]
         m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
-        iou = _box_iou(box, self.box)
-        return {"d_gate": d_gate, "m2": m2, "iou": iou, "same": dcls[:, None] == self._cls_idx}
+        par = det.par[d]
+        gs = par[:, _F["gate_sigma"]]
+        if self._plain_gates:
+            m = np.sqrt(m2) / gs
+        else:
+            m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0)
+        iou = _pair_iou(det.box[d], self.box[t])
+        return _Pairs(d, t, par, np.sqrt(d2[d, t]) / det.gate[d], m, iou, par[:, _F["iou_weight"]] * (1.0 - iou),
+                      self._plain_gates)
 
     @staticmethod
-    def _cost(terms, dpar, di, ti, widen: bool) -> np.ndarray:
-        """Association cost (len(di), len(ti)) of detections ``di`` vs tracks ``ti`` (inf: not
-        allowed): the Mahalanobis distance in gate units (or the metric distance where
-        gate_sigma = 0) plus ``iou_weight * (1 - IoU)``; ``widen``: both gates times
-        ``recover_gate_scale`` (the second stage)."""
-        if di is None:                                   # every detection and track
-            dg, m2, iou, same, par = terms["d_gate"], terms["m2"], terms["iou"], terms["same"], dpar
-        else:
-            ix = np.ix_(di, ti)
-            dg, m2, iou, same, par = terms["d_gate"][ix], terms["m2"][ix], terms["iou"][ix], terms["same"][ix], dpar[di]
-        sc = par[:, _F["recover_gate_scale"]][:, None] if widen else 1.0
-        gs = par[:, _F["gate_sigma"]][:, None]
-        m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0) / sc
-        dg = dg / sc
-        ok = same & (dg <= 1.0) & (m <= 1.0)
-        dist = np.where((par[:, _F["gate_sigma"]] > 0)[:, None], m, dg)
-        cost = dist + par[:, _F["iou_weight"]][:, None] * (1.0 - iou)
-        return np.where(ok, cost, np.inf)
+    def _assign_pairs(shape: tuple[int, int], r: np.ndarray, k: np.ndarray, cost: np.ndarray):
+        """``_assign`` of the cost matrix of ``shape`` that holds ``cost`` at (``r``, ``k``) and inf
+        (not allowed) elsewhere, from the pairs: the matrix is filled once, with the cost of a
+        forbidden pair, instead of being scanned for allowed pairs several times."""
+        fin = np.isfinite(cost)
+        r, k, cost = r[fin], k[fin], cost[fin]
+        if len(r) == 0:
+            return r, k
+        # as in _assign: a forbidden pair costs more than any set of allowed ones
+        big = (max(float(cost.max()), 0.0) + 1.0) * (min(shape) + 1)
+        full = np.full(shape, big)
+        full[r, k] = cost
+        r, k = linear_sum_assignment(full)
+        ok = full[r, k] < big                       # every allowed cost is below big
+        return r[ok], k[ok]
 
     @staticmethod
     def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -354,6 +469,148 @@ class Tracker:
         ok = fin[r, k]
         return r[ok], k[ok]
 
+    def _associate(self, det: _Detections, pairs: _Pairs, tpar: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """(track of each detection or -1 (D,), matched on the image box alone (D,), number of
+        matches). All classes
+        at once (pairs of different classes are not allowed). First stage: the gates; second
+        stage (track recovery): the detections and tracks left over, with both gates widened by
+        recover_gate_scale, pairs whose left boxes overlap the track's last box by recover_iou or
+        more; third stage: depth outliers."""
+        n, nt = len(det.objs), len(self)
+        det_track = np.full(n, -1, np.int64)
+        box_only = np.zeros(n, bool)
+        r, k = self._assign_pairs((n, nt), pairs.d, pairs.t, pairs.cost(False))
+        det_track[r] = k
+        matches = len(r)
+        if matches == min(n, nt):                   # no detection or no track left over
+            return det_track, box_only, matches
+        fd = (det_track < 0) & (det.par[:, _F["recover_iou"]] > 0)
+        if fd.any():
+            ft = self._untaken(det_track) & (self.misses <= tpar[:, _F["box_max_misses"]])
+            if ft.any():
+                free_d, free_t = np.nonzero(fd)[0], np.nonzero(ft)[0]
+                sel = fd[pairs.d] & ft[pairs.t]
+                c2 = np.where(pairs.iou[sel] >= pairs.par[sel, _F["recover_iou"]], pairs.cost(True)[sel], np.inf)
+                d, t = pairs.d[sel], pairs.t[sel]
+                r, k = self._assign_pairs((len(free_d), len(free_t)), np.searchsorted(free_d, d),
+                                          np.searchsorted(free_t, t), c2)
+                det_track[free_d[r]] = free_t[k]
+                matches += len(r)
+        # Third stage (depth outliers): a detection left over whose left box overlaps a
+        # confirmed track's last box by outlier_iou or more, at any 3D distance, is that
+        # track seen with a wrong depth: matched, but its 3D position is not used.
+        free_d = np.nonzero((det_track < 0) & (det.par[:, _F["outlier_iou"]] > 0))[0]
+        if len(free_d):
+            free_t = np.nonzero(self._untaken(det_track) & (self.hits >= self._min_hits(tpar))
+                                & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
+            if len(free_t):
+                io = _box_iou(det.box[free_d], self.box[free_t])
+                ok = (io >= det.par[free_d, _F["outlier_iou"]][:, None]) & (
+                    det.cls[free_d][:, None] == self._cls_idx[free_t][None])
+                r, k = self._assign(np.where(ok, 1.0 - io, np.inf))
+                det_track[free_d[r]] = free_t[k]
+                box_only[free_d[r]] = True
+                matches += len(r)
+        return det_track, box_only, matches
+
+    def _untaken(self, det_track: np.ndarray) -> np.ndarray:
+        """Tracks matched to no detection in ``det_track`` (T,) bool."""
+        taken = np.zeros(len(self), bool)
+        taken[det_track[det_track >= 0]] = True
+        return ~taken
+
+    def _duplicates(self, det: _Detections, pairs: _Pairs, det_track: np.ndarray) -> np.ndarray:
+        """Duplicates: an unmatched track whose last box overlaps a matched detection's box by
+        merge_iou or more, within the widened gates, is the same object as that detection's
+        track; the one with more hits keeps the detection (``det_track`` is changed in place)
+        and the other is marked (T,) to be deleted."""
+        dup = np.zeros(len(self), bool)
+        md = (det_track >= 0) & (det.par[:, _F["merge_iou"]] > 0)
+        un = self._untaken(det_track)
+        if not (md.any() and un.any()):
+            return dup
+        cand = md[pairs.d] & un[pairs.t] & (pairs.iou >= pairs.par[:, _F["merge_iou"]])
+        if not cand.any():
+            return dup
+        cand[cand] = np.isfinite(pairs.cost(True)[cand])
+        a, b, io = pairs.d[cand], pairs.t[cand], pairs.iou[cand]        # (d, t) ascending, as np.nonzero
+        used_d, used_u = set(), set()
+        for k in np.argsort(-io, kind="stable").tolist():
+            d, u = int(a[k]), int(b[k])
+            if d in used_d or u in used_u:
+                continue
+            used_d.add(d)
+            used_u.add(u)
+            t = det_track[d]
+            if self.hits[u] > self.hits[t]:
+                det_track[d], dup[t] = u, True
+            else:
+                dup[u] = True
+        return dup
+
+    def _correct(self, det: _Detections, det_track: np.ndarray, box_only: np.ndarray) -> None:
+        """Kalman update of the matched tracks (but with a depth outlier's position), the yaw
+        vote, dims, height, score, box and counts."""
+        d_all = np.nonzero(det_track >= 0)[0]
+        t_all = det_track[d_all]
+        di, ti = d_all, t_all
+        if box_only.any():
+            keep = ~box_only[d_all]
+            di, ti = d_all[keep], t_all[keep]
+        zm = det.z[di]
+        x = self.x[ti]
+        pred_yaw = x[:, 2]
+        # Unwrap the measured yaw to the nearest of yaw + k pi around the prediction.
+        diff = zm[:, 2] - pred_yaw
+        half = (diff + np.pi / 2) % np.pi - np.pi / 2
+        agrees = np.abs(_wrap(diff)) <= np.pi / 2
+        zm[:, 2] = pred_yaw + half
+        x, self.P[ti] = kf.update(x, self.P[ti], zm, det.R[di])
+        par = det.par[di]
+        decay = par[:, _F["flip_vote_decay"]]
+        a = par[:, _F["dims_alpha"]]
+        vote = decay * self.vote[ti] + np.where(agrees, 1.0, -1.0)
+        flip = vote < 0                             # the measurements point the other way
+        if flip.any():
+            x[flip, 2] += np.pi
+        self.x[ti] = x
+        self.vote[ti] = np.abs(vote)
+        b = 1 - a
+        self.dims[ti] = b[:, None] * self.dims[ti] + a[:, None] * det.dims[di]
+        self.y[ti] = b * self.y[ti] + a * det.loc[di, 1]
+        self.score[t_all] = det.score[d_all]
+        self.box[t_all] = det.box[d_all]
+        self.hits[t_all] += 1
+        self.misses[t_all] = 0
+
+    def _birth(self, det: _Detections, new: np.ndarray) -> None:
+        """Tentative tracks from detections ``new``; contested where a box overlaps a live
+        track's last box by contested_iou."""
+        par = det.par[new]
+        x0, P0 = kf.initial_state(det.z[new], det.R[new], par[:, _F["init_vel_sigma_mps"]],
+                                  par[:, _F["init_yaw_rate_sigma"]])
+        self.x = np.concatenate([self.x, x0])
+        self.P = np.concatenate([self.P, P0])
+        self.ids = np.concatenate([self.ids, np.arange(self._next_id, self._next_id + len(new))])
+        self._next_id += len(new)
+        self.cls += [det.names[k] for k in new]
+        self._cls_idx = np.concatenate([self._cls_idx, det.cls[new]])
+        self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
+        self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
+        self.y = np.concatenate([self.y, det.loc[new, 1]])
+        self.dims = np.concatenate([self.dims, det.dims[new]])
+        self.score = np.concatenate([self.score, det.score[new]])
+        self.vote = np.concatenate([self.vote, np.ones(len(new))])
+        ci = par[:, _F["contested_iou"]]
+        nl = len(self.box)                                  # the live tracks, before the births
+        if nl and np.any(ci > 0):
+            io = np.where(det.cls[new][:, None] == self._cls_idx[None, :nl], _box_iou(det.box[new], self.box), 0.0)
+            cont = (ci > 0) & (io.max(axis=1) >= ci)
+        else:
+            cont = np.zeros(len(new), bool)
+        self.contested = np.concatenate([self.contested, cont])
+        self.box = np.concatenate([self.box, det.box[new]])
+
     # ----------------------------------------------------------------- the step
     def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
         """Track one frame of detections at ``stamp`` seconds (``pose``: camera-to-world 4x4 or
@@ -366,179 +623,61 @@ class Tracker:
         self.last_stamp, self._posed = stamp, posed
         T = self._frame(pose)
         Rc, tc = T[:3, :3], T[:3, 3]
-        R2 = Rc[::2, ::2]                                             # x-z block
         min_score = self.config.min_score
         objs = [o for o in objects if float(o.score) >= min_score]
-        n = len(objs)
-        dcls_names = [o.cls for o in objs]
-        classes = sorted(set(self.cls) | set(dcls_names))
+        names = [o.cls for o in objs]
+        classes = sorted(set(self.cls) | set(names))
+        ptab = self._ptab
         cidx, tab = self._param_table(classes)
-        self._cls_idx = np.array([cidx[c] for c in self.cls], np.int64)
+        if self._ptab is not ptab:                  # the rows moved: the tracks' rows too
+            self._cls_idx = np.array([cidx[c] for c in self.cls], np.int64)
         tpar = tab[self._cls_idx]                                     # (T, F) rows of the tracks
 
         # Predict every track to this stamp.
         if len(self) and dt > 0:
             self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
-
-        # Detections in the tracking frame.
-        dcls = np.array([cidx[c] for c in dcls_names], np.int64)
-        dpar = tab[dcls]
-        loc_cam = np.array([o.location for o in objs], np.float64).reshape(n, 3)
-        loc = loc_cam @ Rc.T + tc
-        yaw = _yaw_to_frame(Rc, np.array([float(o.rotation_y) for o in objs])) if n else np.zeros(0)
-        z = np.empty((n, 3))
-        z[:, 0], z[:, 1], z[:, 2] = loc[:, 0], loc[:, 2], yaw
-        box = np.array([getattr(o, "box_left", _NO_BOX) for o in objs], np.float64).reshape(n, 4)
-        score = np.array([float(o.score) for o in objs], np.float64)
-        dims = np.array([o.dims for o in objs], np.float64).reshape(n, 3)
-        Rm = self._meas_noise(dpar, loc_cam, R2)
-
-        # Associate: every class at once (pairs of different classes are not allowed). First
-        # stage: the gates; second stage (track recovery): the detections and tracks left over,
-        # with both gates widened by recover_gate_scale, pairs whose left boxes overlap the
-        # track's last box by recover_iou or more.
+        det = self._detections(objs, names, cidx, tab, Rc, tc)
+        n, nt = len(det.objs), len(self)
         det_track = np.full(n, -1, np.int64)
-        box_only = np.zeros(n, bool)                  # matched on the image box alone (depth outlier)
-        nt = len(self)
-        if n and nt:
-            terms = self._pair_terms(z, Rm, loc_cam, box, dcls, dpar)
-            iou = terms["iou"]
-            r, k = self._assign(self._cost(terms, dpar, None, None, False))
-            det_track[r] = k
-            rec = dpar[:, _F["recover_iou"]] > 0
-            free_d = np.nonzero((det_track < 0) & rec)[0]
-            if len(free_d):
-                taken = np.zeros(nt, bool)
-                taken[det_track[det_track >= 0]] = True
-                free_t = np.nonzero(~taken & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
-                if len(free_t):
-                    c2 = self._cost(terms, dpar, free_d, free_t, True)
-                    c2 = np.where(iou[np.ix_(free_d, free_t)] >= dpar[free_d, _F["recover_iou"]][:, None], c2, np.inf)
-                    r, k = self._assign(c2)
-                    det_track[free_d[r]] = free_t[k]
-            # Third stage (depth outliers): a detection left over whose left box overlaps a
-            # confirmed track's last box by outlier_iou or more, at any 3D distance, is that
-            # track seen with a wrong depth: matched, but its 3D position is not used.
-            free_d = np.nonzero((det_track < 0) & (dpar[:, _F["outlier_iou"]] > 0))[0]
-            if len(free_d):
-                taken = np.zeros(nt, bool)
-                taken[det_track[det_track >= 0]] = True
-                free_t = np.nonzero(~taken & (self.hits >= self._min_hits(tpar))
-                                    & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
-                if len(free_t):
-                    io = iou[np.ix_(free_d, free_t)]
-                    ok = (io >= dpar[free_d, _F["outlier_iou"]][:, None]) & (
-                        dcls[free_d][:, None] == self._cls_idx[free_t][None])
-                    r, k = self._assign(np.where(ok, 1.0 - io, np.inf))
-                    det_track[free_d[r]] = free_t[k]
-                    box_only[free_d[r]] = True
-
-        # Duplicates: an unmatched track whose last box overlaps a matched detection's box by
-        # merge_iou or more, within the widened gates, is the same object as that detection's
-        # track; the one with more hits keeps the detection and the other is deleted.
         dup = np.zeros(nt, bool)
+        n_matched = 0                               # tracks matched to a detection
         if n and nt:
-            md = np.nonzero((det_track >= 0) & (dpar[:, _F["merge_iou"]] > 0))[0]
-            taken = np.zeros(nt, bool)
-            taken[det_track[det_track >= 0]] = True
-            un = np.nonzero(~taken)[0]
-            if len(md) and len(un):
-                c3, io = self._cost(terms, dpar, md, un, True), iou[np.ix_(md, un)]
-                cand = np.isfinite(c3) & (io >= dpar[md, _F["merge_iou"]][:, None])
-                if cand.any():
-                    a, b = np.nonzero(cand)
-                    used_d, used_u = set(), set()
-                    for k in np.argsort(-io[a, b], kind="stable"):
-                        d, u = md[a[k]], un[b[k]]
-                        if d in used_d or u in used_u:
-                            continue
-                        used_d.add(d)
-                        used_u.add(u)
-                        t = det_track[d]
-                        if self.hits[u] > self.hits[t]:
-                            det_track[d], dup[t] = u, True
-                        else:
-                            dup[u] = True
-
-        # Update matched tracks.
+            pairs = self._pairs(det)
+            det_track, box_only, n_matched = self._associate(det, pairs, tpar)
+            if n_matched < nt:                      # else no track is left to be a duplicate
+                dup = self._duplicates(det, pairs, det_track)
+            if n_matched:
+                self._correct(det, det_track, box_only)
         matched = det_track >= 0
         track_det = np.full(nt, -1, np.int64)
         track_det[det_track[matched]] = np.nonzero(matched)[0]
-        if matched.any():
-            di = np.nonzero(matched & ~box_only)[0]
-            ti = det_track[di]
-            zm = z[di].copy()
-            pred_yaw = self.x[ti, 2]
-            # Unwrap the measured yaw to the nearest of yaw + k pi around the prediction.
-            diff = zm[:, 2] - pred_yaw
-            half = (diff + np.pi / 2) % np.pi - np.pi / 2
-            agrees = np.abs(_wrap(diff)) <= np.pi / 2
-            zm[:, 2] = pred_yaw + half
-            self.x[ti], self.P[ti] = kf.update(self.x[ti], self.P[ti], zm, Rm[di])
-            decay = dpar[di, _F["flip_vote_decay"]]
-            a = dpar[di, _F["dims_alpha"]]
-            vote = decay * self.vote[ti] + np.where(agrees, 1.0, -1.0)
-            flip = vote < 0                             # the measurements point the other way
-            self.x[ti[flip], 2] += np.pi
-            self.vote[ti] = np.abs(vote)
-            self.dims[ti] = (1 - a)[:, None] * self.dims[ti] + a[:, None] * dims[di]
-            self.y[ti] = (1 - a) * self.y[ti] + a * loc[di, 1]
-            di = np.nonzero(matched)[0]
-            ti = det_track[di]
-            self.score[ti] = score[di]
-            self.box[ti] = box[di]
-            self.hits[ti] += 1
-            self.misses[ti] = 0
+        conf = self.hits >= self._min_hits(tpar)
 
         # Misses: a tentative track survives tentative_max_misses consecutive misses, a
-        # confirmed one max_misses.
-        if nt:
+        # confirmed one max_misses (nothing to do where every track was matched).
+        if n_matched < nt:
             unmatched = track_det < 0
             self.misses[unmatched] += 1
-            conf = self.hits >= self._min_hits(tpar)
             maxm = np.where(conf, tpar[:, _F["max_misses"]], tpar[:, _F["tentative_max_misses"]])
             dead = unmatched & ((self.misses > maxm) | dup)
             if dead.any():
                 keep = ~dead
-                track_det = track_det[keep]
+                track_det, conf = track_det[keep], conf[keep]
                 self._keep(keep)
 
-        # Births.
-        new = np.nonzero(~matched)[0]
+        new = np.nonzero(~matched)[0] if n_matched < n else ()
         if len(new):
-            x0, P0 = kf.initial_state(z[new], Rm[new], dpar[new, _F["init_vel_sigma_mps"]],
-                                      dpar[new, _F["init_yaw_rate_sigma"]])
-            self.x = np.concatenate([self.x, x0])
-            self.P = np.concatenate([self.P, P0])
-            self.ids = np.concatenate([self.ids, np.arange(self._next_id, self._next_id + len(new))])
-            self._next_id += len(new)
-            self.cls += [dcls_names[k] for k in new]
-            self._cls_idx = np.concatenate([self._cls_idx, dcls[new]])
-            self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
-            self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
-            self.y = np.concatenate([self.y, loc[new, 1]])
-            self.dims = np.concatenate([self.dims, dims[new]])
-            self.score = np.concatenate([self.score, score[new]])
-            self.vote = np.concatenate([self.vote, np.ones(len(new))])
-            # a birth whose box overlaps a live track's last box by contested_iou is contested
-            ci = dpar[new, _F["contested_iou"]]
-            nl = len(self.box)                                  # the live tracks, before the births
-            if nl and np.any(ci > 0):
-                io = np.where(dcls[new][:, None] == self._cls_idx[None, :nl], _box_iou(box[new], self.box), 0.0)
-                cont = (ci > 0) & (io.max(axis=1) >= ci)
-            else:
-                cont = np.zeros(len(new), bool)
-            self.contested = np.concatenate([self.contested, cont])
-            self.box = np.concatenate([self.box, box[new]])
+            self._birth(det, new)
             track_det = np.concatenate([track_det, new])
-
-        conf = self.hits >= self._min_hits(tab[self._cls_idx])
+            conf = self.hits >= self._min_hits(tab[self._cls_idx])
         idx = np.nonzero(conf & (track_det >= 0))[0]
-        return self._tracks(idx, Rc, tc, conf, [objs[track_det[i]] for i in idx])
+        return self._tracks(idx, Rc, tc, conf, [det.objs[j] for j in track_det[idx].tolist()], matched=True)
 
     # ----------------------------------------------------------------- outputs
-    def _tracks(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, conf: np.ndarray, dets=None) -> list[Track]:
-        """Tracks ``idx`` in the camera frame of (Rc, tc) (camera-to-tracking rotation, translation)."""
+    def _tracks(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, conf: np.ndarray, dets=None,
+                matched: bool = False) -> list[Track]:
+        """Tracks ``idx`` in the camera frame of (Rc, tc) (camera-to-tracking rotation, translation);
+        ``matched``: every one is confirmed and matched in this frame (``dets``), so has no miss."""
         x = self.x[idx]
         p_trk = np.empty((len(idx), 3))
         p_trk[:, 0], p_trk[:, 1], p_trk[:, 2] = x[:, 0], self.y[idx], x[:, 1]
@@ -548,19 +687,22 @@ class Tracker:
         if self._ptab is not None and len(idx):
             # a velocity within still_sigma stds of zero (its covariance P_v) is published as 0
             ks = self._ptab[3][self._cls_idx[idx], _F["still_sigma"]]
-            if np.any(ks > 0):
-                Pv = self.P[idx, 3:5, 3:5]
+            if (ks > 0).any():
+                Pv = self.P.reshape(len(self.P), 36)[idx[:, None], _V6]           # P_v: 00, 01, 11
                 vx, vz = x[:, 3], x[:, 4]
-                mv = (Pv[:, 1, 1] * vx * vx - 2 * Pv[:, 0, 1] * vx * vz + Pv[:, 0, 0] * vz * vz) / (
-                    Pv[:, 0, 0] * Pv[:, 1, 1] - Pv[:, 0, 1] ** 2)
+                mv = (Pv[:, 2] * vx * vx - 2 * Pv[:, 1] * vx * vz + Pv[:, 0] * vz * vz) / (
+                    Pv[:, 0] * Pv[:, 2] - Pv[:, 1] ** 2)
                 v_trk[mv < ks * ks] = 0.0
         vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
         dets = dets if dets is not None else [None] * len(idx)
         cls = self.cls
-        cols = zip(idx.tolist(), self.ids[idx].tolist(), self.score[idx].tolist(), loc, ry.tolist(), self.dims[idx],
-                   vel, x[:, 5].tolist(), self.hits[idx].tolist(), self.misses[idx].tolist(), conf[idx].tolist(), dets)
-        return [Track(i, cls[k], *rest) for k, i, *rest in cols]
+        names = [cls[k] for k in idx.tolist()]
+        # one Track per row: map() over the columns is the cheapest way to call it 50 times
+        n = len(idx)
+        misses, conf = ([0] * n, [True] * n) if matched else (self.misses[idx].tolist(), conf[idx].tolist())
+        return list(map(Track, self.ids[idx].tolist(), names, self.score[idx].tolist(), loc, ry.tolist(),
+                        self.dims[idx], vel, x[:, 5].tolist(), self.hits[idx].tolist(), misses, conf, dets))
 
     def tracks(self, pose: np.ndarray | None = None, confirmed_only: bool = True) -> list[Track]:
         """Every live track (coasting ones too) in the camera frame of ``pose`` (the last
