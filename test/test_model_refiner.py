@@ -145,7 +145,7 @@ def test_an_untrained_refiner_leaves_the_dims():
 def test_training_fits_a_correction_the_crops_show():
     """A learnable toy: the target h correction is the brightness of the left crop."""
     g = torch.Generator().manual_seed(0)
-    n = 256
+    n = 128
     level = torch.randint(0, 255, (n,), generator=g)
     crops = level.view(n, 1, 1, 1).expand(n, 6, C.CROP_H, C.CROP_W).to(torch.uint8).numpy().copy()
     net = np.tile([1.5, 1.6, 3.9], (n, 1)).astype(np.float32)
@@ -154,7 +154,8 @@ def test_training_fits_a_correction_the_crops_show():
     data = {"crops": crops, "scalars": np.zeros((n, C.N_SCALARS), np.float32), "net": net, "gt": gt}
     from sc_ros.train.refiner import train
 
-    model = train(data, R.RefinerConfig(apply=("h",), width=8), steps=150, batch=64, lr=3e-3, seed=0)
+    # 60 steps of 32 reach about 0.12 x the error here (150 of 64 took 9x the time for 0.03)
+    model = train(data, R.RefinerConfig(apply=("h",), width=8), steps=60, batch=32, lr=3e-3, seed=0)
     pred = R.predict(model, crops, data["scalars"])
     before = np.median(np.abs(gt[:, 0] - net[:, 0]))
     after = np.median(np.abs(gt[:, 0] - net[:, 0] - pred[:, 0]))

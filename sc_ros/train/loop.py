@@ -61,6 +61,7 @@ from sc_ros.model.dataset import EpochSampler, StereoTargetDataset, pad_to_input
 from sc_ros.model.infer import cpu_has_fast_bf16
 from sc_ros.model.losses import StereoLoss
 from sc_ros.model.network import StereoCenterNet
+from sc_ros.train.optim import adamw
 
 DEFAULTS: dict = {
     "model": {},  # ModelConfig defaults
@@ -362,7 +363,7 @@ class Trainer:
         else:
             self.ddp = model
         params = list(model.parameters()) + [p for p in self.criterion.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.AdamW(params, lr=float(tr["lr"]), weight_decay=float(tr["weight_decay"]))
+        self.optimizer = adamw(params, lr=float(tr["lr"]), weight_decay=float(tr["weight_decay"]))
 
         self.source = source if source is not None else build_source(config["data"], self.cfg, "train")
         if augment is None:

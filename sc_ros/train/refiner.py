@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sc_ros.model.refiner import DIM_NAMES, RefinerConfig
+from sc_ros.train.optim import adamw
 
 
 def collect(det, root: str, split: str | None = None, limit: int | None = None, match_iou: float = 0.5,
@@ -106,7 +107,7 @@ def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, ba
     crops = torch.from_numpy(data["crops"])
     scal = torch.from_numpy(data["scalars"])
     target = torch.from_numpy(targets(data, cfg))
-    opt = torch.optim.AdamW(model.parameters(), lr=lr / 2, weight_decay=1e-4)
+    opt = adamw(model.parameters(), lr=lr / 2, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     model.train()
     t0 = time.perf_counter()
