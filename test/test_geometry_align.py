@@ -4,7 +4,7 @@ re-solve with measurements, occluded objects left untouched."""
 import numpy as np
 import pytest
 
-from sc_ros.geometry.align import _slide, align_boxes, window_search
+from sc_ros.geometry.align import BOX_SURFACE, SurfaceModel, _slide, align_boxes, surface_for, window_search
 from sc_ros.geometry.box3d import (
     bottom_vertices,
     box2d_from_corners,
@@ -287,6 +287,44 @@ def test_pixels_behind_a_nearer_object_are_masked():
             unmasked.append(abs(b.location[1, 2] - loc[1, 2]))
     assert max(masked) < 0.03, masked
     assert np.mean(unmasked) > 2 * np.mean(masked), (masked, unmasked)
+
+
+def test_pedestrian_surface_model_removes_the_far_bias():
+    """A person's visible body lies well inside the KITTI box (arms and stride widen it): here a
+    textured core of half the box's width and 0.3 of its length is rendered, the box labelled
+    around it. Matched as a solid box (the car's model) the depth comes out too far -- the
+    box's front faces are assumed where there is air; the Pedestrian model (core faces, torso
+    rows, central columns) finds it."""
+    rng = np.random.default_rng(21)
+    dims = np.tile((1.75, 0.66, 0.84), (3, 1))
+    core = dims * [1.0, 0.5, 0.3]
+    box_err, ped_err = [], []
+    for s in range(3):
+        z = rng.uniform(8.0, 22.0, 3)
+        ucol = np.array([300.0, 620.0, 940.0]) + rng.uniform(-30, 30, 3)
+        loc = np.stack([(ucol - CAM.cx) * z / CAM.fx, np.full(3, 1.65), z], axis=-1)
+        ry = rng.uniform(-np.pi, np.pi, 3)
+        left = render(CAM, "left", core, loc, ry, seed=10 + s, cell=0.05)
+        right = render(CAM, "right", core, loc, ry, seed=10 + s, cell=0.05)
+        bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+        loc0 = _slide(CAM, loc, z + rng.uniform(0.5, 1.0, 3) * rng.choice([-1.0, 1.0], 3))
+        for surf, errs in ((BOX_SURFACE, box_err), (surface_for("Pedestrian"), ped_err)):
+            res = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, surfaces=[surf] * 3)
+            assert res.refined.all()
+            errs += list(res.location[:, 2] - loc[:, 2])
+    assert np.median(np.abs(ped_err)) < 0.06, ped_err
+    assert np.median(box_err) > 0.1 and np.median(box_err) > 3 * np.median(np.abs(ped_err)), box_err
+
+
+def test_surface_models():
+    assert surface_for("Car") == BOX_SURFACE and surface_for("Van") == BOX_SURFACE
+    assert surface_for("Cyclist").core_w < 1 and surface_for("Pedestrian").rows[1] < 1
+    with pytest.raises(ValueError, match="fractions"):
+        SurfaceModel(core_w=0.0)
+    img = np.zeros((CAM.height, CAM.width, 3), np.uint8)
+    with pytest.raises(ValueError, match="surfaces: 1 models for 2 objects"):
+        align_boxes(CAM, img, img, np.array([CAR, CAR]), np.array([[0, 1.65, 20.0], [3, 1.65, 20.0]]),
+                    np.zeros(2), surfaces=[BOX_SURFACE])
 
 
 def test_bad_input():

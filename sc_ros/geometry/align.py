@@ -43,6 +43,19 @@ For every object the occlusion screening marks visible:
    again, at most ``max_widenings`` times; an object whose best is still on an edge (or whose
    window cannot grow: clipped at 1 m and 2 z0) is left unrefined with the solve's depth
    (``refined=False``, ``edge=True``). An edge minimum is never reported as refined.
+**Surface model per class** (``SurfaceModel``, ``surface_for``): steps 1-2 as written are a
+car's -- a solid box whose faces are what the camera sees. A person or a rider is not: the
+KITTI box encloses swinging arms, a stride or two wheels, the visible body lies well inside
+it, and the lower half of the box is mostly background between legs. Matched against the
+box's front faces, such pixels put the object too far by up to half the box length
+(measured: pedestrians +0.4 m median at 10-30 m, stage-2 model, seed 555). So each class names
+a *core* box (fractions of the box width and length, same height and centre) whose visible
+faces give the depth offsets, and the part of the 2D box its pixels come from (row range as
+fractions of the box height from the top, and the central fraction of the column span):
+Car the whole box and its lower half (as above); Pedestrian the torso and head (rows 0.1-0.55,
+central 60 %, a core 0.5 w x 0.3 l: a torso is about 0.25 m deep and 0.35 m wide in a box of
+about 0.84 x 0.66 m); Cyclist the rider's upper body and the wheel tops (rows 0.1-0.6, central
+60 %, core 0.5 w x 0.4 l). Classes not listed (Van, Truck, ...) use the car's.
 5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
    (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
    the viewing ray of its bottom centre (its left-image position kept) with alpha unchanged.
@@ -67,6 +80,39 @@ from sc_ros.geometry.solver import solve_boxes
 _SX = np.array([1.0, 1.0, -1.0, -1.0])   # bottom vertex k sits at (SX*l/2, 0, SZ*w/2)
 _SZ = np.array([1.0, -1.0, -1.0, 1.0])
 _GREY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class SurfaceModel:
+    """What the alignment matches of one class's box (module doc, "Surface model").
+
+    ``core_w``, ``core_l``: fractions of the box width and length of the core box whose visible
+    vertical faces model the seen surface (same centre, height and yaw); ``rows``: (top,
+    bottom) fractions of the left 2D box height, from its top, that the pixels come from;
+    ``cols``: the central fraction of the column span (boundary keypoints) that is kept.
+    """
+
+    core_w: float = 1.0
+    core_l: float = 1.0
+    rows: tuple[float, float] = (0.5, 1.0)
+    cols: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (0 < self.core_w <= 1 and 0 < self.core_l <= 1 and 0 < self.cols <= 1
+                and 0 <= self.rows[0] < self.rows[1] <= 1):
+            raise ValueError(f"SurfaceModel: fractions out of range: {self}")
+
+
+BOX_SURFACE = SurfaceModel()
+CLASS_SURFACES = {
+    "Pedestrian": SurfaceModel(core_w=0.5, core_l=0.3, rows=(0.1, 0.55), cols=0.6),
+    "Cyclist": SurfaceModel(core_w=0.5, core_l=0.4, rows=(0.1, 0.6), cols=0.6),
+}
+
+
+def surface_for(class_name: str) -> SurfaceModel:
+    """The class's surface model; the solid box (a car's) for classes without one."""
+    return CLASS_SURFACES.get(class_name, BOX_SURFACE)
 
 
 @dataclass(frozen=True)
@@ -96,7 +142,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 window_fraction: float = 0.15, window_min_m: float = 1.0, max_widenings: int = 2,
                 coarse_step_px: float = 0.75, max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
-                mask_occluders: bool = True, pixel_budget: int = 5000) -> AlignResult:
+                mask_occluders: bool = True, pixel_budget: int = 5000,
+                surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -109,7 +156,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
     nearer object (by > 0.5 m). ``pixel_budget``: pixels of all objects together (step 1).
     ``window_fraction`` (of the depth), ``window_min_m`` (metres), ``max_widenings``: the depth
-    window and its edge rule (step 4). Occluded objects are returned unchanged.
+    window and its edge rule (step 4). ``surfaces`` (N) the per-object surface models (module
+    doc; default the solid box for all). Occluded objects are returned unchanged.
     """
     if not (window_fraction >= 0 and window_min_m >= 0 and window_fraction + window_min_m > 0):
         raise ValueError(f"alignment window: window_fraction {window_fraction} and window_min_m {window_min_m} "
@@ -120,6 +168,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     n = len(loc0)
     dims = np.asarray(dims, dtype=np.float64).reshape(n, 3)
     ry0 = np.asarray(rotation_y, dtype=np.float64).reshape(n)
+    surf_all = [BOX_SURFACE] * n if surfaces is None else list(surfaces)
+    if len(surf_all) != n:
+        raise ValueError(f"surfaces: {len(surf_all)} models for {n} objects")
     _check_image(left, camera, "left")
     _check_image(right, camera, "right")
     c3 = corners(dims, loc0, ry0)
@@ -141,13 +192,17 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     if len(idx) == 0:
         return unchanged
     d, L, P, R = dims[idx], loc0[idx], ry0[idx], bl[idx]
+    surf = [surf_all[i] for i in idx]
+    # The core box (h, w, l scaled) stands in for the box in the depth offsets.
+    core = d * np.array([[1.0, s.core_w, s.core_l] for s in surf]).reshape(-1, 3)
+    region = np.array([[s.rows[0], s.rows[1], s.cols] for s in surf]).reshape(-1, 3)
     cols = None
     if columns is not None:
         cols = np.asarray(columns, dtype=np.float64).reshape(n, 2)[idx]
 
     # 1. pixel grids, padded to M.
     W = camera.width
-    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols)
+    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region)
     if mask_occluders:
         valid &= ~_covered(us, vs, L[:, 2], bl, loc0[:, 2])
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
@@ -171,7 +226,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     # for objects whose best lies on an edge; fine search with offsets from the coarse best.
     z0 = L[:, 2]
     fb = camera.fx * camera.baseline
-    dz, hit = _depth_offsets(camera, d, L, P, A, B, valid)
+    dz, hit = _depth_offsets(camera, core, L, P, A, B, valid)
     K = len(idx)
 
     def coarse_cost(zh, sel):
@@ -184,7 +239,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     # Offsets again at the coarse best (box slid along its viewing ray to that depth); the fine
     # grid spans one coarse step either side, the parabola refines between its samples.
     Lc = _slide(camera, L, z_c)
-    dz, hit = _depth_offsets(camera, d, Lc, P, A, B, valid)
+    dz, hit = _depth_offsets(camera, core, Lc, P, A, B, valid)
     nf = max(int(fine_steps) // 2, 1)
     f = np.arange(-nf, nf + 1) / nf                                               # (F,)
     qf = q_best[:, None] + f[None, :] * dq[:, None]
@@ -300,19 +355,26 @@ def _slide(camera: StereoCamera, loc: np.ndarray, z_new: np.ndarray) -> np.ndarr
     return camera.backproject_left(uv[:, 0], uv[:, 1], z_new)
 
 
-def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns=None):
-    """Integer pixel grids (K, M) u, v and validity over the lower half of each left box,
-    between the boundary keypoints' columns (measured ``columns`` (K, 2) where finite, else
-    the projected box's), at most ``max_pixels`` per object."""
+def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns=None, region=None):
+    """Integer pixel grids (K, M) u, v and validity over rows ``region[:, 0:2]`` (fractions of
+    each left box's height from its top; default its lower half) and the central
+    ``region[:, 2]`` of the columns between the boundary keypoints (measured ``columns`` (K, 2)
+    where finite, else the projected box's), at most ``max_pixels`` per object."""
     uvb = camera.project_left(bottom_vertices(dims, loc, ry))                  # (K, 4, 2)
     lo, hi = uvb[..., 0].min(axis=1), uvb[..., 0].max(axis=1)
     if columns is not None:
         use = np.all(np.isfinite(columns), axis=1) & (columns[:, 1] > columns[:, 0])
         lo, hi = np.where(use, columns[:, 0], lo), np.where(use, columns[:, 1], hi)
+    if region is None:
+        region = np.tile([0.5, 1.0, 1.0], (len(loc), 1))
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * region[:, 2]
+    part = region[:, 2] < 1.0            # the whole span stays bit-exact (no round trip via mid)
+    lo, hi = np.where(part, mid - half, lo), np.where(part, mid + half, hi)
     c1 = np.maximum(np.maximum(lo, box[:, 0]), 0.0)
     c2 = np.minimum(np.minimum(hi, box[:, 2]), camera.width - 2.0)
-    r1 = np.maximum(0.5 * (box[:, 1] + box[:, 3]), 0.0)
-    r2 = np.minimum(box[:, 3], camera.height - 1.0)
+    bh = box[:, 3] - box[:, 1]
+    r1 = np.maximum(box[:, 1] + region[:, 0] * bh, 0.0)
+    r2 = np.minimum(box[:, 1] + region[:, 1] * bh, camera.height - 1.0)
     u0, u1 = np.ceil(c1), np.floor(c2)
     v0, v1 = np.ceil(r1), np.floor(r2)
     nu = np.maximum(u1 - u0 + 1, 0)
