@@ -105,6 +105,42 @@ def test_roundtrip_every_head(kw):
         assert det.vertices.shape == (4, 0, 2)
 
 
+def test_disparity_at_a_reference_baseline_roundtrips():
+    """A model with ``disparity_baseline_m`` regresses the reference rig's disparity: its L-R
+    target for a 0.12 m rig is 0.54 / 0.12 times the true disparity, and decoding with the rig's
+    baseline gives the true right boxes back (without it they stay in reference units)."""
+    cfg = ModelConfig(input_width=W, input_height=H, class_names=("Car", "Pedestrian", "Cyclist"),
+                      disparity_baseline_m=0.54)
+    raw_cfg = ModelConfig(input_width=W, input_height=H, class_names=("Car", "Pedestrian", "Cyclist"))
+    scene = make_scene()
+    gt = gt_from_sample(scene, cfg.class_names)
+    b = 0.12
+    t = encode_targets(gt, cfg, baseline_m=b)
+    t_raw = encode_targets(gt, raw_cfg)
+    n = int(t["mask"].sum())
+    ctx = (gt.box_left[:n, 0] + gt.box_left[:n, 2]) / 8            # left centre x, cells
+    disp = ctx - (t_raw["ind"][:n] % (W // 4) + t_raw["lr"][:n, 0])  # true disparity, cells
+    disp_ref = ctx - (t["ind"][:n] % (W // 4) + t["lr"][:n, 0])
+    np.testing.assert_allclose(disp_ref, disp * 0.54 / b, rtol=1e-4)
+    np.testing.assert_array_equal(t["wr"], t_raw["wr"])
+    raw = ideal_raw_outputs(t, cfg, alpha=gt.alpha[:n])
+    out = activate({k: torch.from_numpy(v).float()[None] for k, v in raw.items()})
+    det = decode(out, cfg, baseline_m=[b])[0]
+    m = match(gt, det)
+    np.testing.assert_allclose(det.box_right[:, [0, 2]], gt.box_right[m][:, [0, 2]], atol=3e-3)
+    det_ref = decode(out, cfg)[0]
+    assert np.all(np.abs(det_ref.box_right[:, 0] - det.box_right[:, 0]) > 1.0)
+    with pytest.raises(ValueError, match="baseline_m is needed"):
+        encode_targets(gt, cfg)
+    with pytest.raises(ValueError, match="disparity_baseline_m"):
+        ModelConfig(disparity_baseline_m=-1.0)
+    # the helper itself: a numpy and a torch box move alike, rows and width kept
+    bl, br = np.array([[10.0, 5, 30, 25]]), np.array([[2.0, 5, 20, 25]])
+    np.testing.assert_allclose(codec.scale_disparity(bl, br, 2.0), [[-7.0, 5, 11, 25]])
+    np.testing.assert_allclose(codec.scale_disparity(torch.tensor(bl), torch.tensor(br), 2.0).numpy(),
+                               [[-7.0, 5, 11, 25]])
+
+
 def test_vertices_are_snapped_to_heatmap_peaks():
     """Perturb the centre-to-vertex distances: snapping to vertex peaks restores the vertices."""
     cfg = ModelConfig(input_width=W, input_height=H, class_names=("Car", "Pedestrian"))

@@ -125,6 +125,8 @@ def test_keypoint_strategies(detector, frames):
                 aligned.append(_box3d(detector.detect(f.left, f.right, f.camera)))
             assert aligned[0].shape == aligned[1].shape
             differ.append(not np.array_equal(*aligned))
+            if differ[-1]:
+                break  # one frame where the regions differ is the point; the rest cost time
         with pytest.raises(ValueError, match="keypoint_strategy"):
             detector.set_options(keypoint_strategy="two")
     finally:

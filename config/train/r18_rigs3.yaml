@@ -6,7 +6,9 @@
 # focal the stage-6 network was trained at) and cut to a random 640x192 window.
 # Heads: the centre heatmap grows from 1 to 3 channels; Pedestrian and Cyclist start as copies
 # of the Car channel (sc_ros.model.checkpoint.adapt_class_channels), every other head is
-# class-agnostic and kept.
+# class-agnostic and kept. From stage 3 the L-R head regresses the disparity a 0.54 m rig would
+# see (disparity_baseline_m; the decode scales it by the rig's b / 0.54): stages 1-2 regressed raw
+# disparity and drifted to the mean baseline (-2.5 network px on KITTI, +0.8 px on a 0.12 m rig).
 #   sc-ros train --config config/train/r18_rigs3.yaml --quiet
 # resume (models/README.md): sc-ros train --resume /work/runs/r18_rigs3/last.pt --quiet
 model:
@@ -17,6 +19,7 @@ model:
   kernel: aspect
   keypoints: four
   right_heads: false
+  disparity_baseline_m: 0.54   # L-R head in KITTI-baseline units on every rig (ModelConfig; from stage 3)
 data:
   source: synth
   rig: random

@@ -13,6 +13,8 @@ Head conventions (paper, "Stereo CenterNet"):
 - ``lr``   left->right centre distance: ct_right - ct_int (cells, 2 values; the paper's
            D = (u_r, v_r) / R - ~(u_l, v_l)). Rectified images share rows, so the right
            centre's y is the left centre's y and the right box shares the left's y1, y2.
+           With ``ModelConfig.disparity_baseline_m`` the right box is first moved by
+           ``scale_disparity`` (encode: x b_ref / b; decode: x b / b_ref).
 - ``wr``   right box width in cells, through the output transform w_r = 1/sigmoid(x) - 1.
 - ``rot``  multibin orientation over alpha (Mousavian et al.; CenterNet ddd layout):
            two overlapping bins centred at -pi/2 and +pi/2, each [2 logits, sin, cos] of
@@ -88,6 +90,21 @@ def decode_right(ct_int: torch.Tensor, lr: torch.Tensor, wr: torch.Tensor, box_l
     cx = ct_int[..., 0:1] + lr[..., 0:1]
     half = wr / 2
     return torch.cat([cx - half, box_left[..., 1:2], cx + half, box_left[..., 3:4]], dim=-1)
+
+
+def scale_disparity(box_left, box_right, k):
+    """Right boxes (N, 4) or (..., 4) moved so that their centre's disparity (left centre x minus
+    right centre x) is ``k`` times what it was; width and rows kept. numpy or torch; ``k`` a
+    scalar or broadcastable to (..., 1). Units are whatever the boxes are in (pixels, cells)."""
+    cl = (box_left[..., 0:1] + box_left[..., 2:3]) / 2
+    cr = (box_right[..., 0:1] + box_right[..., 2:3]) / 2
+    shift = (cl - cr) * (1 - k)          # new centre = cl - k (cl - cr)
+    return box_right + shift * _x_mask(box_right)
+
+
+def _x_mask(like):
+    m = [1.0, 0.0, 1.0, 0.0]
+    return torch.tensor(m, dtype=like.dtype, device=like.device) if isinstance(like, torch.Tensor) else np.array(m)
 
 
 def raw_from_positive(value: np.ndarray) -> np.ndarray:

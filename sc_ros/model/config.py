@@ -57,6 +57,15 @@ class ModelConfig:
     - ``class_priors``: class name -> (L, W, H) metres.
     - ``center_threshold`` / ``vertex_threshold``: decode score thresholds (0.25 / 0.1).
     - ``max_objects``: top-K of the centre heatmap at decode and the target capacity.
+    - ``disparity_baseline_m``: None (the paper) or a reference baseline b_ref in metres: the
+      L-R distance head then regresses the disparity a rig of baseline b_ref would see
+      (``codec.scale_disparity``: the target's disparity x b_ref / b, the decode's x b / b_ref).
+      Why: the L-R head reads depth mostly from monocular cues (its 3x3 convolutions on
+      stride-4 features cannot match over tens of pixels); trained on rigs of many baselines it
+      regresses towards their mean, measured -2.5 network px (-25 % depth at 20 m) on KITTI's
+      0.54 m and +0.8 px on a 0.12 m rig. Normalised, the target is the same function of the
+      (focal-normalised) image on every rig; the dense alignment does the metric stereo.
+      With b_ref = 0.54 (KITTI) a KITTI-trained head is already in these units.
     """
 
     backbone: str = "resnet18"
@@ -71,6 +80,7 @@ class ModelConfig:
     center_threshold: float = 0.25
     vertex_threshold: float = 0.1
     max_objects: int = 64
+    disparity_baseline_m: float | None = None
 
     def __post_init__(self) -> None:
         self.class_names = tuple(str(c) for c in self.class_names)
@@ -98,6 +108,23 @@ class ModelConfig:
             if len(priors[name]) != 3 or min(priors[name]) <= 0:
                 raise ConfigError(f"class_priors: {name!r} needs three positive sizes, got {priors[name]}")
         self.class_priors = {n: priors[n] for n in self.class_names}
+        if self.disparity_baseline_m is not None:
+            self.disparity_baseline_m = float(self.disparity_baseline_m)
+            if not self.disparity_baseline_m > 0:
+                raise ConfigError(f"disparity_baseline_m: must be > 0 metres, got {self.disparity_baseline_m}")
+            if self.right_heads:
+                raise ConfigError("disparity_baseline_m: not supported with right_heads (the right-centre "
+                                  "heatmap lives at the true disparity)")
+
+    def disparity_scale(self, baseline_m: float | None) -> float:
+        """Factor from the L-R head's disparity to the rig's (b / b_ref; 1 without a reference
+        baseline or a known rig baseline). The target's factor is its inverse."""
+        if self.disparity_baseline_m is None or baseline_m is None:
+            return 1.0
+        b = abs(float(baseline_m))
+        if not b > 0:
+            raise ConfigError(f"baseline: a rig baseline must be > 0 metres, got {baseline_m}")
+        return b / self.disparity_baseline_m
 
     @property
     def num_classes(self) -> int:

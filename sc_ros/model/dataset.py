@@ -58,7 +58,7 @@ class StereoTargetDataset(Dataset):
             raise ValueError(f"sample {index}: images are {w}x{h} (right {sample.right.shape[1]}x"
                              f"{sample.right.shape[0]}), the network input is "
                              f"{self.cfg.input_width}x{self.cfg.input_height}")
-        t = encode_targets(gt_from_sample(sample, self.cfg.class_names), self.cfg)
+        t = encode_targets(gt_from_sample(sample, self.cfg.class_names), self.cfg, sample.camera.baseline)
         item = {k: torch.from_numpy(v) for k, v in t.items()}
         item["left"] = torch.from_numpy(np.ascontiguousarray(sample.left)).permute(2, 0, 1)
         item["right"] = torch.from_numpy(np.ascontiguousarray(sample.right)).permute(2, 0, 1)

@@ -141,21 +141,31 @@ def decode_batch(out: dict[str, torch.Tensor], cfg: ModelConfig, k: int | None =
 
 
 def decode(out: dict[str, torch.Tensor], cfg: ModelConfig, center_threshold: float | None = None,
-           vertex_threshold: float | None = None, k: int | None = None) -> list[Detections2D3D]:
+           vertex_threshold: float | None = None, k: int | None = None,
+           baseline_m: float | list[float] | None = None) -> list[Detections2D3D]:
     """Activated outputs of a batch -> one :class:`Detections2D3D` per image (input pixels).
 
     ``center_threshold`` / ``vertex_threshold`` default to the config's (0.25 / 0.1).
+    ``baseline_m``: the rig's stereo baseline (metres; one, or one per image): a model with
+    ``cfg.disparity_baseline_m`` regresses the reference baseline's disparity, and its right
+    boxes are moved to this rig's (``codec.scale_disparity``). Without it they stay in the
+    reference baseline's units.
     """
     thr = cfg.center_threshold if center_threshold is None else center_threshold
     d = decode_batch(out, cfg, k=k, vertex_threshold=vertex_threshold)
     arrs = {n: v.detach().cpu().double().numpy() if v.is_floating_point() else v.detach().cpu().numpy()
             for n, v in d.items()}
     dets = []
-    for i in range(len(arrs["scores"])):
+    nb = len(arrs["scores"])
+    bases = list(baseline_m) if isinstance(baseline_m, (list, tuple, np.ndarray)) else [baseline_m] * nb
+    if len(bases) != nb:
+        raise ValueError(f"decode: {len(bases)} baselines for {nb} images")
+    for i in range(nb):
         keep = arrs["scores"][i] >= thr
+        br = codec.scale_disparity(arrs["box_left"][i], arrs["box_right"][i], cfg.disparity_scale(bases[i]))
         dets.append(Detections2D3D(
             scores=arrs["scores"][i][keep], class_ids=arrs["class_ids"][i][keep],
-            box_left=arrs["box_left"][i][keep], box_right=arrs["box_right"][i][keep],
+            box_left=arrs["box_left"][i][keep], box_right=br[keep],
             dims=arrs["dims"][i][keep], alpha=arrs["alpha"][i][keep],
             vertices=arrs["vertices"][i][keep], vertex_scores=arrs["vertex_scores"][i][keep],
             depth=arrs["depth"][i][keep] if "depth" in arrs else np.zeros(0),

@@ -158,8 +158,11 @@ def perspective_vertex_index(alpha: np.ndarray) -> np.ndarray:
     return perspective_keypoint_index(alpha)
 
 
-def encode_targets(gt: ObjectsGT, cfg: ModelConfig) -> dict[str, np.ndarray]:
+def encode_targets(gt: ObjectsGT, cfg: ModelConfig, baseline_m: float | None = None) -> dict[str, np.ndarray]:
     """All target maps of one sample (float32 / int64 numpy arrays of fixed shapes).
+
+    ``baseline_m``: the sample's stereo baseline (metres); with ``cfg.disparity_baseline_m`` the
+    L-R target is the disparity of the reference baseline (``ModelConfig``; required then).
 
     Keys: hm (C, Ho, Wo); ind (K,) flat cell index; mask (K,); reg, wh, lr (K, 2);
     wr (K, 1); mask_r (K,) (right box usable); rotbin (K, 2) int64; rotres (K, 2);
@@ -204,6 +207,11 @@ def encode_targets(gt: ObjectsGT, cfg: ModelConfig) -> dict[str, np.ndarray]:
     ct, ct_int, reg, wh, bl = ct[idx], ct_int[idx], reg[idx], wh[idx], bl[idx]
     cls = gt.class_ids[idx]
     br = gt.box_right[idx] / R
+    if cfg.disparity_baseline_m is not None:
+        if baseline_m is None:
+            raise ValueError("encode_targets: the model regresses disparity at a reference baseline "
+                             "(disparity_baseline_m), so the sample's baseline_m is needed")
+        br = codec.scale_disparity(bl, br, 1.0 / cfg.disparity_scale(baseline_m))
     lr, wr = codec.encode_right(br, ct, ct_int)
     rotbin, rotres = codec.encode_alpha(gt.alpha[idx])
     t["ind"][:n] = ct_int[:, 1] * Wo + ct_int[:, 0]

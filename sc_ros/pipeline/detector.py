@@ -61,7 +61,7 @@ import time
 import numpy as np
 
 from sc_ros.geometry import box3d
-from sc_ros.geometry.align import align_boxes
+from sc_ros.geometry.align import align_boxes, surface_for
 from sc_ros.geometry.camera import StereoCamera
 from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypoint_index
 from sc_ros.geometry.object3d import Object3D
@@ -238,7 +238,7 @@ class StereoDetector:
         work.tensors = None  # the input is no longer needed; do not hold it across the queue
         _mask_padding(out, work.pre)
         t2 = time.perf_counter()
-        work.dets = self._decode(out)
+        work.dets = self._decode(out, [c.baseline for c in work.cameras])
         t3 = time.perf_counter()
         work.timing["network"] = (t2 - t1) * 1e3
         work.timing["decode"] = (t3 - t2) * 1e3
@@ -278,7 +278,7 @@ class StereoDetector:
         boxes in camera pixels, clipped to the image (what the later stages use)."""
         _check_pair(left, right, camera)
         p = self.preprocess(left, right, camera)
-        d = self._decode(self.predictor.forward(self._tensor([p.left]), self._tensor([p.right])))[0]
+        d = self._decode(self.predictor.forward(self._tensor([p.left]), self._tensor([p.right])), [camera.baseline])[0]
         return (d, *_camera_boxes(d, p.scale, camera))
 
     def preprocess(self, left: np.ndarray, right: np.ndarray, camera: StereoCamera) -> Preprocessed:
@@ -294,13 +294,14 @@ class StereoDetector:
         return Preprocessed(resample(left, plan), resample(right, plan), plan.scale, plan)
 
     # ---- internals ---------------------------------------------------------------------------
-    def _decode(self, out):
-        """Head maps -> per-image detections with the current thresholds (stage 3)."""
+    def _decode(self, out, baselines: list[float]):
+        """Head maps -> per-image detections with the current thresholds (stage 3); right boxes
+        at each rig's baseline (``ModelConfig.disparity_baseline_m``)."""
         from sc_ros.model.decode import decode
 
         return decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
                       vertex_threshold=float(self.options["keypoint_threshold"]),
-                      k=int(self.options["max_detections"]))
+                      k=int(self.options["max_detections"]), baseline_m=baselines)
 
     def _tensor(self, images):
         from sc_ros.model.network import images_to_tensor
@@ -375,7 +376,8 @@ class StereoDetector:
                               occluded=occ[idx] if mode == "screened" else np.zeros(len(idx), bool),
                               window_fraction=float(self.options["align_window_fraction"]),
                               window_min_m=float(self.options["align_window_min_m"]),
-                              coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64)
+                              coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64,
+                              surfaces=[surface_for(self.cfg.class_names[int(c)]) for c in d.class_ids[idx]])
             loc = loc.copy()
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined
