@@ -31,7 +31,7 @@ $(STAMPS)/editable: $(STAMPS)/vision_msgs setup.py setup.cfg
 	@touch $@
 
 test: setup
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n 2 test
 
 lint: setup
 	$(VENV)/bin/ruff check .
