@@ -376,3 +376,20 @@ def test_long_coasting_track_takes_no_box_only_match():
     cfg = TrackerConfig()
     cfg.set("Car", "box_max_misses", 10)
     assert _ids(Tracker(cfg), frames)[-1] == [1]
+
+
+def test_scipy_optimize_is_loaded_on_first_use_or_by_the_preload():
+    """The node module does not import scipy.optimize (0.5 s of its start-up); the tracker's
+    first association and ``preload_in_background`` do."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import sc_ros.node.detector_node\n"
+            "assert 'scipy.optimize' not in sys.modules, 'imported at module level'\n"
+            "from sc_ros.track.tracker import preload_in_background\n"
+            "preload_in_background().join(120)\n"
+            "print('scipy.optimize' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True"

@@ -69,6 +69,7 @@ from sc_ros.pipeline.params import BY_NAME, DETECTOR_OPTIONS, PARAMS, validate
 from sc_ros.pipeline.staged import StagedRunner
 from sc_ros.pipeline.sync import StereoSynchronizer, SyncedSet
 from sc_ros.pipeline.tracking import TrackingStage, tracker_config_from_params
+from sc_ros.track.tracker import preload_in_background
 
 INPUTS = (("left_image", "left/image_rect"), ("right_image", "right/image_rect"),
           ("left_info", "left/camera_info"), ("right_info", "right/camera_info"))
@@ -317,6 +318,8 @@ class StereoCenterNetCore:
         self.runner = StagedRunner(stages, names, on_error=self._stage_error, thread_prefix="stereo_centernet",
                                    newest_wins=(1,) if len(stages) == 3 else ())
         self.runner.start()
+        if self.p["tracking"]:
+            preload_in_background()  # scipy.optimize, while the first sets arrive (time to first detection)
 
     def _subscribe(self, slot: str, reliable: bool) -> None:
         """(Re)create the subscription of one input slot with the given reliability."""

@@ -76,14 +76,36 @@ restarted) resets every track; so does a change between posed and unposed frames
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from sc_ros.track import kalman as kf
 
 TRACKED_CLASSES = ("Car", "Pedestrian", "Cyclist")
+
+
+def linear_sum_assignment(cost: np.ndarray):
+    """``scipy.optimize.linear_sum_assignment``, imported on first use: importing scipy.optimize
+    takes about 0.5 s (scipy.linalg, scipy.special, linprog), half of the node module's import
+    time, and the first frame has no track to associate."""
+    from scipy.optimize import linear_sum_assignment as lsa
+
+    return lsa(cost)
+
+
+def preload_in_background() -> threading.Thread:
+    """Import scipy.optimize on a daemon thread (started by the node once it is subscribed, while
+    the first frame runs in the inference engine, which releases the GIL), so that the second
+    frame does not pay the import. An import running on this thread when ``linear_sum_assignment``
+    is first called is waited for by Python's import lock, not repeated."""
+    def _load() -> None:
+        import scipy.optimize  # noqa: F401
+
+    t = threading.Thread(target=_load, name="sc_ros-preload-scipy", daemon=True)
+    t.start()
+    return t
 
 
 @dataclass
