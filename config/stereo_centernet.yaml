@@ -21,6 +21,9 @@
     max_input_pixels: 300000
     # Minimum centre-heatmap score of a published detection.
     score_threshold: 0.25
+    # Only detections of this centre score or more hide others (occlusion screening, alignment
+    # pixel mask and pixel budget), so a lower score_threshold only adds detections.
+    occluder_min_score: 0.25
     # Minimum vertex-heatmap score for a keypoint to be used.
     keypoint_threshold: 0.1
     # Maximum detections per frame (top-K of the heatmap).

@@ -340,3 +340,30 @@ def test_bad_input():
     assert not res.refined.any()
     empty = align_boxes(CAM, img, img, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
     assert empty.location.shape == (0, 3)
+
+
+def test_only_occluders_mask_pixels_and_share_the_budget():
+    """A spurious nearer box (a low-score detection) over a car takes nothing from it when it is
+    not among the ``occluders``: the car's result is the one it gets alone; as an occluder it
+    masks the car's pixels and halves its share of the pixel budget."""
+    loc = np.array([[0.5, 1.65, 18.0]])
+    ry = np.array([0.4])
+    dims = np.tile(CAR, (1, 1))
+    left = render(CAM, "left", dims, loc, ry, seed=5)
+    right = render(CAM, "right", dims, loc, ry, seed=5)
+    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    loc0 = _slide(CAM, loc, loc[:, 2] + 1.2)
+    alone = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, screen=False, pixel_budget=600)
+    # the spurious one: a box over the car's left two thirds, 8 m nearer
+    ghost_box = bl.copy()
+    ghost_box[0, 2] = bl[0, 0] + (bl[0, 2] - bl[0, 0]) * 2 / 3
+    ghost_loc = _slide(CAM, loc, loc[:, 2] - 8.0)
+    both = dict(box_left=np.vstack([bl, ghost_box]), screen=False, pixel_budget=600)
+    d2, l2, r2 = np.vstack([dims, dims]), np.vstack([loc0, ghost_loc]), np.concatenate([ry, ry])
+    quiet = align_boxes(CAM, left, right, d2, l2, r2, occluders=np.array([True, False]), **both)
+    loud = align_boxes(CAM, left, right, d2, l2, r2, **both)
+    assert alone.refined[0] and quiet.refined[0]
+    np.testing.assert_array_equal(quiet.location[0], alone.location[0])
+    assert quiet.n_pixels[0] == alone.n_pixels[0]
+    assert loud.n_pixels[0] <= alone.n_pixels[0] // 2, (loud.n_pixels, alone.n_pixels)
+    assert not np.array_equal(loud.location[0], alone.location[0])

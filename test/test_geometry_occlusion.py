@@ -68,3 +68,14 @@ def test_edge_cases():
     assert screen_occlusion(np.zeros((0, 4)), np.zeros(0), 100).shape == (0,)
     with pytest.raises(ValueError, match="depth"):
         screen_occlusion(boxes, z[:2], 100)
+
+
+def test_only_occluders_paint_the_depth_line():
+    """``occluders``: every object is judged, only the flagged ones can hide another."""
+    boxes, z = _boxes([[0.0, 1.65, 10.0], [0.3, 1.65, 25.0]], [np.pi / 2, np.pi / 2])
+    assert screen_occlusion(boxes, z, CAM.width, occluders=np.array([True, True])).tolist() == [False, True]
+    assert screen_occlusion(boxes, z, CAM.width, occluders=np.array([False, True])).tolist() == [False, False]
+    # the near one is judged although it paints nothing: nothing nearer covers it
+    assert screen_occlusion(boxes, z, CAM.width, occluders=np.array([False, False])).tolist() == [False, False]
+    with pytest.raises(ValueError, match="occluders"):
+        screen_occlusion(boxes, z, CAM.width, occluders=np.array([True]))

@@ -213,3 +213,26 @@ def test_invalid_solves_are_dropped_and_counted(detector, frames):
     finally:
         detector.set_options(solve_max_residual_px=20.0)
     assert gated == [] and detector.last_timing["dropped_invalid_solves"] >= len(kept)
+
+
+def test_a_lower_score_threshold_only_adds_detections(detector, frames):
+    """Lowering ``score_threshold`` adds low-score detections and changes none of the others:
+    they neither occlude the confident ones in the screening, nor mask their alignment pixels,
+    nor thin out their pixel budget (``occluder_min_score``). Before, a threshold of 0.05 moved
+    confident cars by up to 2 m on these frames."""
+    extra = 0
+    try:
+        for f in frames[:4]:
+            detector.set_options(score_threshold=0.25)
+            hi = detector.detect(f.left, f.right, f.camera)
+            detector.set_options(score_threshold=0.05)
+            lo = detector.detect(f.left, f.right, f.camera)
+            kept = [o for o in lo if o.score >= 0.25]
+            extra += len(lo) - len(kept)
+            assert len(kept) == len(hi)
+            for a, b in zip(sorted(hi, key=lambda o: -o.score), sorted(kept, key=lambda o: -o.score)):
+                np.testing.assert_allclose(b.location, a.location, atol=1e-4)
+                assert abs(b.rotation_y - a.rotation_y) < 1e-4 and b.refined == a.refined
+    finally:
+        detector.set_options(score_threshold=0.25)
+    assert extra > 0  # the lower threshold did add detections

@@ -143,7 +143,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 coarse_step_px: float = 0.75, max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True, pixel_budget: int = 5000,
-                surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None) -> AlignResult:
+                surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None,
+                occluders: np.ndarray | None = None) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -154,7 +155,10 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
-    nearer object (by > 0.5 m). ``pixel_budget``: pixels of all objects together (step 1).
+    nearer object (by > 0.5 m). ``occluders`` (N,) bool: the objects whose boxes mask others'
+    pixels and paint the screening's depth line (default all; the detector passes its confident
+    detections, so that a low-score box on or near a car does not strip the car of the pixels it
+    needs and leave it unrefined). ``pixel_budget``: pixels of all objects together (step 1).
     ``window_fraction`` (of the depth), ``window_min_m`` (metres), ``max_widenings``: the depth
     window and its edge rule (step 4). ``surfaces`` (N) the per-object surface models (module
     doc; default the solid box for all). Occluded objects are returned unchanged.
@@ -181,7 +185,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     if occluded is not None:
         occ = np.asarray(occluded, dtype=bool).reshape(n)
     elif screen:
-        occ = screen_occlusion(bl, loc0[:, 2], camera.width)
+        occ = screen_occlusion(bl, loc0[:, 2], camera.width, occluders=occluders)
     else:
         occ = np.zeros(n, dtype=bool)
     unchanged = AlignResult(loc0.copy(), ry0.copy(), np.zeros(n, bool), occ, np.zeros(n), np.full(n, np.inf),
@@ -203,15 +207,19 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     # 1. pixel grids, padded to M.
     W = camera.width
     us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region)
+    masks = np.ones(n, bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(n)
     if mask_occluders:
-        valid &= ~_covered(us, vs, L[:, 2], bl, loc0[:, 2])
+        valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2])
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
     gr = _grey_rows(right, rows_lo, rows_hi)
     vi, ui = np.where(valid, vs - rows_lo, 0).astype(np.int64), us.astype(np.int64)
     lv = gl[vi, ui]                                                               # (K, M)
-    keep = max(int(pixel_budget) // len(idx), min_pixels)
+    # the budget is shared by the objects that can occlude (the confident ones, see ``occluders``):
+    # low-score detections get the same share on top, so they never thin out a confident one's pixels
+    n_share = len(idx) if occluders is None else max(int(np.count_nonzero(masks[idx])), 1)
+    keep = max(int(pixel_budget) // n_share, min_pixels)
     if valid.shape[1] > keep:
         # Over the frame's budget: each object keeps its pixels of strongest horizontal
         # gradient (the ones that fix disparity; flat paint matches at any shift).

@@ -51,19 +51,34 @@ def depth_line(box_left: np.ndarray, depth: np.ndarray, width: int) -> np.ndarra
     return line
 
 
-def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int) -> np.ndarray:
+def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
+                     occluders: np.ndarray | None = None) -> np.ndarray:
     """Occluded flags (N,) bool for boxes (N, 4) (x1, y1, x2, y2 left-image pixels) at depths
     (N,) metres in an image ``width`` pixels wide (module docstring). Objects with a
-    non-finite depth or a box outside the image are reported visible (nothing to judge)."""
+    non-finite depth or a box outside the image are reported visible (nothing to judge).
+
+    ``occluders`` (N,) bool: the objects that paint the depth line (default: all). Every object
+    is judged, but only these can hide another. The detector paints only its confident
+    detections: a low-score detection (often a second, displaced box on the same car) would
+    otherwise flag the real object behind it as occluded and keep it from alignment, so a lower
+    score threshold, which should only add detections, would degrade the confident ones."""
     boxes = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
-    line = depth_line(boxes, z, width)
+    if occluders is None:
+        line = depth_line(boxes, z, width)
+    else:
+        paint = np.asarray(occluders, dtype=bool).reshape(-1)
+        if len(paint) != len(z):
+            raise ValueError(f"occluders: expected {len(z)} flags, got {len(paint)}")
+        line = depth_line(boxes[paint], z[paint], width)
     c1, c2 = _columns(boxes, width)
     ok = np.isfinite(z) & (c2 >= c1)
     c1s, c2s = np.clip(c1, 0, width - 1), np.clip(c2, 0, width - 1)
     with np.errstate(invalid="ignore"):
-        left_hidden = line[c1s] < z
-        right_hidden = line[c2s] < z
+        # 0 = nothing painted there: only possible at the columns of an object that does not
+        # paint (``occluders``); a painting object's own columns always hold a depth
+        left_hidden = (line[c1s] > 0) & (line[c1s] < z)
+        right_hidden = (line[c2s] > 0) & (line[c2s] < z)
     return ok & left_hidden & right_hidden
 
 

@@ -141,6 +141,9 @@ class StereoDetector:
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
     one), ``max_input_pixels`` (pixel budget of the camera-normalised input, 0 = none),
+    ``occluder_min_score`` (only detections of this centre score or more hide others in the
+    occlusion screening; default the checkpoint's centre threshold, so that a lower
+    ``score_threshold`` only adds detections and leaves the confident ones as they were),
     ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
     """
 
@@ -177,6 +180,8 @@ class StereoDetector:
             "align_window_min_m": 1.0, "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints,
             "orientation": "network", "dims_refiner": True, "solve_max_residual_px": SOLVE_MAX_RESIDUAL_PX,
             "max_input_pixels": DEFAULT_MAX_INPUT_PIXELS,
+            # only detections this confident hide others in the screening (screen_occlusion)
+            "occluder_min_score": cfg.center_threshold,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -196,6 +201,8 @@ class StereoDetector:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
             if k == "max_input_pixels" and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
+            if k in ("score_threshold", "occluder_min_score") and (isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
+                raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
                 raise ValueError(f"dims_refiner must be true or false, got {v!r}")
             if k in _CHOICES and v not in _CHOICES[k]:
@@ -357,7 +364,9 @@ class StereoDetector:
         # Invalid solves are dropped, and counted (``last_timing``): bad boxes vs residual gate.
         timing["invalid_measurements"] += int(np.sum(~sol.valid_measurements))
         timing["invalid_solves"] += int(np.sum(~good & sol.valid_measurements))
-        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W)
+        # only confident detections hide others, in the screening and in the alignment's pixel mask
+        confident = d.scores >= float(self.options["occluder_min_score"])
+        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W, occluders=confident)
         tc = time.perf_counter()
         refined = np.zeros(n, bool)
         mode = self.options["dense_alignment"]
@@ -377,7 +386,8 @@ class StereoDetector:
                               window_fraction=float(self.options["align_window_fraction"]),
                               window_min_m=float(self.options["align_window_min_m"]),
                               coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64,
-                              surfaces=[surface_for(self.cfg.class_names[int(c)]) for c in d.class_ids[idx]])
+                              surfaces=[surface_for(self.cfg.class_names[int(c)]) for c in d.class_ids[idx]],
+                              occluders=confident[idx])
             loc = loc.copy()
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined

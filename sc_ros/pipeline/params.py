@@ -40,6 +40,9 @@ PARAMS: tuple[Param, ...] = (
     Param("max_input_pixels", 300000, "Pixel budget of the camera-normalised network input; larger images are "
           "scaled further (logged once, reported in diagnostics). 0 = no budget.", range=(0, 16777216)),
     Param("score_threshold", 0.25, "Minimum centre-heatmap score of a published detection.", range=(0.0, 1.0)),
+    Param("occluder_min_score", 0.25, "Only detections of this centre score or more hide others (occlusion "
+          "screening, alignment pixel mask and pixel budget), so a lower score_threshold only adds detections.",
+          range=(0.0, 1.0)),
     Param("keypoint_threshold", 0.1, "Minimum vertex-heatmap score for a keypoint to be used.", range=(0.0, 1.0)),
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
     Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
@@ -116,6 +119,6 @@ def validate(name: str, value: Any) -> str | None:
 DETECTOR_LOAD_OPTIONS = ("device", "backend")
 
 # Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels",
-                    "keypoint_strategy", "orientation", "dims_refiner", "align_window_fraction",
-                    "align_window_min_m", "align_search_step_px", "solve_max_residual_px")
+DETECTOR_OPTIONS = ("score_threshold", "occluder_min_score", "keypoint_threshold", "max_detections",
+                    "dense_alignment", "max_input_pixels", "keypoint_strategy", "orientation", "dims_refiner",
+                    "align_window_fraction", "align_window_min_m", "align_search_step_px", "solve_max_residual_px")
