@@ -3,7 +3,8 @@
 Every figure is a median over repeats that run interleaved (A B A B ... in one loop), so a
 shared, noisy machine slows every contestant alike. 2 threads. Records, for every backend
 installed here (``torch``, ``openvino``, ``onnxruntime``), precision ``auto`` (this machine's:
-fp32 where the CPU has no bf16 units, detail ``precision``):
+fp32 where the CPU has no bf16 units, detail ``precision``), and ``openvino_int8`` (OpenVINO at
+the opt-in precision int8; no matmul fraction, no DLA-34):
 
 - ``engine.<backend>.r18_ms_640x192``, ``engine.<backend>.r18_ms_1280x384``: the ResNet-18
   network (random weights, stereo pair, B = 1) through ``Predictor.forward``;
@@ -59,7 +60,17 @@ def engine_cache(path: str):
 
 
 def backends() -> list[str]:
-    return ["torch", *[b for b in ("openvino", "onnxruntime") if engine_installed(b)]]
+    """Contestants: every installed backend at precision auto, and ``openvino_int8`` (OpenVINO at
+    precision int8, opt-in) where OpenVINO and NNCF are installed."""
+    names = ["torch", *[b for b in ("openvino", "onnxruntime") if engine_installed(b)]]
+    if "openvino" in names and engine_installed("nncf"):
+        names.append("openvino_int8")
+    return names
+
+
+def _spec(name: str) -> tuple[str, str]:
+    """(backend, precision) of a contestant name."""
+    return ("openvino", "int8") if name == "openvino_int8" else (name, "auto")
 
 
 def _timed(fn) -> float:
@@ -84,7 +95,8 @@ def network_records(names: list[str], quick: bool) -> list[dict]:
     torch.manual_seed(0)
     cfg = ModelConfig(backbone="resnet18")
     model = StereoCenterNet(cfg).eval()
-    preds = {b: Predictor(model, cfg, precision="auto", backend=b, log=lambda m: print(m)) for b in names}
+    preds = {b: Predictor(model, cfg, precision=_spec(b)[1], backend=_spec(b)[0], log=lambda m: print(m))
+             for b in names}
     recs = []
     n = 4096
     for w, h in SIZES:
@@ -93,6 +105,8 @@ def network_records(names: list[str], quick: bool) -> list[dict]:
         mm = {}
         if w == 1280:  # one matmul per precision in use, interleaved with the networks
             for b, p in preds.items():
+                if p.engine_precision == "int8":
+                    continue  # no int8 matmul to compare with
                 bf16 = (p.plan.dtype == torch.bfloat16) if b == "torch" else p.engine_precision == "bf16"
                 dt = torch.bfloat16 if bf16 else torch.float32
                 key = f"matmul_{dt}"
@@ -150,10 +164,12 @@ def pipeline_records(names: list[str], quick: bool) -> list[dict]:
             for b in names:
                 for kind in ("cold", "cached"):
                     t0 = time.perf_counter()
-                    det = StereoDetector(ckpt, backend=b, log=lambda m: None, **opts)
+                    det = StereoDetector(ckpt, backend=_spec(b)[0], precision=_spec(b)[1], log=lambda m: None,
+                                         **opts)
                     det.detect(frames[0].left, frames[0].right, frames[0].camera)
                     first.setdefault(b, {})[kind] = time.perf_counter() - t0
-            dets = {b: StereoDetector(ckpt, backend=b, log=lambda m: None, **opts) for b in names}
+            dets = {b: StereoDetector(ckpt, backend=_spec(b)[0], precision=_spec(b)[1], log=lambda m: None, **opts)
+                    for b in names}
         rows: dict[str, list[dict]] = {b: [] for b in names}
         wall: dict[str, list[float]] = {b: [] for b in names}
         for d in dets.values():  # warm-up
@@ -186,7 +202,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache, engine_cache(cache):  # random-weight conversions: not in ~/.cache
         recs = network_records(names, quick)
         if not quick:
-            recs += dla34_records(names)
+            recs += dla34_records([b for b in names if b != "openvino_int8"])
     recs += pipeline_records(names, quick)
     write_results("engine", recs)
 

@@ -218,3 +218,59 @@ def test_backend_parameter_and_options():
     p = BY_NAME["backend"]
     assert p.read_only and p.default == "auto" and set(p.choices) == set(engines.BACKENDS)
     assert "one of" in validate("backend", "tensorrt")
+
+
+def test_openvino_int8_is_cached_and_keeps_the_refiner_in_f32(tmp_path):
+    """precision int8: the network is quantised once (calibrated on generator frames), cached under
+    an int8 key and reused; the refiner is converted in f32; the centre heatmap, which picks the
+    detections, stays within 5 % of its scale of torch fp32 (measured 1.3 % on this random model)."""
+    import shutil
+
+    ck = tmp_path / "small.pt"
+    shutil.copy(_small_checkpoint(tmp_path / "src.pt"), ck)
+    model, meta = load_model(ck)
+    log = Lines()
+    eng = Predictor(model, meta["config"], precision="int8", backend="openvino", checkpoint=ck, log=log)
+    assert eng.name == "openvino int8" and eng.cache_reused is False, log
+    eng.refiner_runner(meta["dims_refiner"])
+    names = sorted(p.name for p in _cache_files(tmp_path, ".xml"))
+    assert [n.split("-", 2)[2] for n in names] == ["net-128x64-openvino-int8-v1.xml",
+                                                  "refiner-128x48-openvino-f32-v1.xml"], names
+    ref = Predictor(model, meta["config"], precision="fp32", backend="torch")
+    left, right = _pair()
+    got, want = eng.forward(left, right), ref.forward(left, right)
+    assert set(got) == set(want) and all(torch.isfinite(v).all() for v in got.values())
+    assert _rel(got["hm"], want["hm"]) <= 0.05
+    again = Predictor(model, meta["config"], precision="int8", backend="openvino", checkpoint=ck, log=Lines())
+    assert again.cache_reused is True
+    np.testing.assert_array_equal(again.forward(left, right)["hm"].numpy(), got["hm"].numpy())
+
+
+def test_int8_on_another_backend_runs_fp32_and_says_so(small):
+    model, meta = load_model(small)
+    for backend in ("torch", "onnxruntime"):
+        log = Lines()
+        p = Predictor(model, meta["config"], precision="int8", backend=backend, checkpoint=small, log=log)
+        assert p.name in ("torch fp32", "onnxruntime f32") and p.backend == backend
+        assert len(log) == 1 and "int8 runs on openvino only" in log[0], log
+
+
+def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
+    """The shipped model quantised to int8 finds the cars OpenVINO f32 finds (2D IoU >= 0.7, same
+    class, depth within 5 %); on the val set it costs 0.9 AP_3D@0.7 (README)."""
+    from sc_ros.geometry.iou import iou_2d
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
+
+    f32 = StereoDetector(default_model_path(), precision="fp32", backend="openvino")
+    i8 = StereoDetector(default_model_path(), precision="int8", backend="openvino")
+    assert i8.predictor.name == "openvino int8"
+    n = 0
+    for f in shipped_frames:
+        want = [o for o in f32.detect(f.left, f.right, f.camera) if o.score >= 0.5]
+        got = i8.detect(f.left, f.right, f.camera)
+        for a in want:
+            ok = [b for b in got if b.cls == a.cls and float(np.ravel(iou_2d(b.box_left, a.box_left))[0]) >= 0.7
+                  and abs(b.location[2] - a.location[2]) <= 0.05 * a.location[2]]
+            assert ok, (a.box_left, a.location)
+        n += len(want)
+    assert n >= 3

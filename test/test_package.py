@@ -20,9 +20,10 @@ IMPORT_KEYS = {"numpy": "python3-numpy", "cv2": "python3-opencv", "yaml": "pytho
                "matplotlib": "python3-matplotlib", "torch": "python3-torch", "rosbags": "python3-rosbags-pip",
                "scipy": "python3-scipy"}
 # Imported but not run dependencies (requirements.txt has them; no rosdep key): the optional
-# inference engines (a missing one falls back to torch), `sc-ros export`, TrackEval for
-# `sc-ros eval-tracking` only, and the MCAP chunk codecs that rosbags itself requires.
-NOT_RUN_DEPS = {"onnx", "onnxruntime", "openvino", "trackeval", "zstandard", "lz4"}
+# inference engines (a missing one falls back to torch), NNCF for their opt-in int8 precision,
+# `sc-ros export`, TrackEval for `sc-ros eval-tracking` only, and the MCAP chunk codecs that
+# rosbags itself requires.
+NOT_RUN_DEPS = {"onnx", "onnxruntime", "openvino", "nncf", "trackeval", "zstandard", "lz4"}
 
 
 def _imported_top_level_modules() -> set[str]:

@@ -49,7 +49,7 @@ from sc_ros.bag.topics import (
     OUT_TRACKS,
     PRESETS,
 )
-from sc_ros.model.engines import BACKENDS
+from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.staged import StagedRunner
 from sc_ros.pipeline.sync import STEREO_SLOTS, StereoSynchronizer
 
@@ -626,6 +626,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--backend", choices=BACKENDS, default=None,
                    help="inference engine (default: the params file's, else auto = the fastest installed)")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="inference precision (default: the params file's, else auto; int8: OpenVINO only)")
     p.add_argument("--no-copy-inputs", action="store_true", help="do not copy the input topics")
     p.add_argument("--no-copy-other", action="store_true",
                    help="do not copy the recording's other topics (tf, ground truth, ...)")
@@ -669,11 +671,12 @@ def _detector(args, settings: BagSettings):
     opts.pop("max_depth", None)
     device = args.device or opts.pop("device", "cpu")
     backend = getattr(args, "backend", None) or opts.pop("backend", "auto")
-    opts.pop("device", None)
-    opts.pop("backend", None)
+    precision = getattr(args, "precision", None) or opts.pop("precision", "auto")
+    for k in ("device", "backend", "precision"):
+        opts.pop(k, None)
     if getattr(args, "max_input_pixels", None) is not None:
         opts["max_input_pixels"] = int(args.max_input_pixels)
-    return StereoDetector(ckpt, device=device, backend=backend, **opts)
+    return StereoDetector(ckpt, device=device, backend=backend, precision=precision, **opts)
 
 
 def run(args: argparse.Namespace) -> int:

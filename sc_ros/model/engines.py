@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 BACKENDS = ("auto", "torch", "openvino", "onnxruntime")
+PRECISIONS = ("auto", "fp32", "bf16", "int8")  # sc_ros.model.infer: select_precision, engine_precision
 ENGINES = ("openvino", "onnxruntime")
 CACHE_FORMAT = 1
 PIP_NAMES = {"openvino": "openvino==2026.4.1", "onnxruntime": "onnxruntime==1.32.0"}
@@ -244,7 +245,8 @@ class OvRunner:
     def __init__(self, xml_path: Path, output_names: Sequence[str], precision: str = "f32", threads: int = 0) -> None:
         import openvino as ov
 
-        cfg = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": precision}
+        # an int8 IR holds its own quantised ops; the rest of its graph runs in f32
+        cfg = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": "f32" if precision == "int8" else precision}
         if threads:
             cfg["INFERENCE_NUM_THREADS"] = threads
         self.compiled = ov.Core().compile_model(str(xml_path), "CPU", cfg)
@@ -261,9 +263,10 @@ class OvRunner:
 
 def build_engine(backend: str, precision: str, module: Callable, inputs: Sequence, input_names: Sequence[str],
                  output_names: Sequence[str], cache_dir: Path, key: str, device: str = "cpu",
-                 threads: int = 0, log: Log = stderr_log):
+                 threads: int = 0, log: Log = stderr_log, calibration: Callable[[], list] | None = None):
     """Convert the module ``module()`` makes (called on a cache miss only; cached under ``key``)
-    and load it: ``(runner, reused_cache)``.
+    and load it: ``(runner, reused_cache)``. OpenVINO ``precision`` int8: the f32 IR is quantised
+    (:mod:`sc_ros.model.quantize`) over the feeds ``calibration()`` returns (called on a miss only).
 
     A cached artefact that verifies but does not load (e.g. written by another engine version)
     is rebuilt once."""
@@ -273,7 +276,15 @@ def build_engine(backend: str, precision: str, module: Callable, inputs: Sequenc
         onnx_path = write_onnx(module(), inputs, input_names, output_names, tmp / f"{key}.onnx")
         if backend == "onnxruntime":
             return [onnx_path]
-        xml = onnx_to_openvino(onnx_path, tmp / f"{key}.xml")
+        if precision == "int8":
+            from .quantize import calibration_feeds, quantize_ir
+
+            f32 = onnx_to_openvino(onnx_path, tmp / "f32" / f"{key}.xml")
+            h, w = (int(d) for d in np.asarray(inputs[0].shape)[2:4])
+            xml = quantize_ir(f32, calibration() if calibration else calibration_feeds(w, h), tmp / f"{key}.xml")
+            shutil.rmtree(tmp / "f32")
+        else:
+            xml = onnx_to_openvino(onnx_path, tmp / f"{key}.xml")
         return [xml.with_suffix(".bin"), xml]
 
     def load(files: list[Path]):

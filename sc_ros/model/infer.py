@@ -38,21 +38,23 @@ import torch
 from .config import ModelConfig
 from .decode import decode
 from .detections import Detections2D3D
+from .engines import PRECISIONS  # defined there, torch-free, for the parameter table
 from .heads import activate
 from .network import images_to_tensor
-
-PRECISIONS = ("auto", "fp32", "bf16")
 
 
 def engine_precision(backend: str, precision: str = "auto") -> str:
     """An engine's inference precision for ``precision`` in ``PRECISIONS``: OpenVINO bf16 where asked
-    for (``bf16``) or where ``auto`` finds bf16 units in the CPU, else f32; onnxruntime f32 only."""
+    for (``bf16``) or where ``auto`` finds bf16 units in the CPU, int8 where asked for, else f32;
+    onnxruntime f32 only."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
     if backend == "onnxruntime":
-        if precision == "bf16":
-            raise ValueError("backend onnxruntime runs fp32 only (precision bf16 asked for)")
+        if precision in ("bf16", "int8"):
+            raise ValueError(f"backend onnxruntime runs fp32 only (precision {precision} asked for)")
         return "f32"
+    if precision == "int8":
+        return "int8"
     if precision == "bf16" or (precision == "auto" and cpu_has_fast_bf16()):
         return "bf16"
     return "f32"
@@ -108,6 +110,7 @@ def select_precision(precision: str = "auto", device: str | torch.device = "cpu"
         precision = "bf16" if fast else "fp32"
     if precision == "bf16":
         return ExecutionPlan(device, torch.bfloat16, True)
+    # fp32, and int8's torch side (an OpenVINO int8 network's fallback; torch has no int8 path here)
     return ExecutionPlan(device, None, device.type == "cuda")
 
 
@@ -125,7 +128,9 @@ class Predictor:
     ``checkpoint``, the file the model came from; None: keyed by the state dict's hash, in the
     user cache dir). The chosen backend and why are logged once through ``log`` (default: one
     stderr line). ``precision`` for an engine: OpenVINO f32, or bf16 for ``auto`` on a CPU with
-    bf16 units / for ``bf16``; onnxruntime fp32 only.
+    bf16 units / for ``bf16``, or ``int8`` (post-training quantised network, opt-in,
+    :mod:`sc_ros.model.quantize`; the refiner stays f32; on another backend int8 runs fp32, logged);
+    onnxruntime fp32 only.
     """
 
     def __init__(self, model: torch.nn.Module, cfg: ModelConfig, precision: str = "auto",
@@ -137,6 +142,9 @@ class Predictor:
         self.plan = select_precision(precision, device)
         self.cfg = cfg
         self.backend, why = choose_backend(backend, str(device))
+        if precision == "int8" and self.backend != "openvino":
+            why += f"; precision int8 runs on openvino only: {self.backend} fp32"
+            precision = "fp32"
         self.device = str(device)
         self.engine_precision: str | None = None
         self.cache_reused: bool | None = None  # for an engine: the conversion came from the cache
@@ -172,19 +180,21 @@ class Predictor:
         return f"{self.backend} {self.engine_precision}"
 
     # ---- engines ------------------------------------------------------------------------------
-    def _key(self, part: str, w: int, h: int) -> str:
+    def _key(self, part: str, w: int, h: int, precision: str | None = None) -> str:
         from .engines import CACHE_FORMAT, file_sha256, state_sha256
 
         if self._hash is None:
             self._hash = file_sha256(self._checkpoint) if self._checkpoint else state_sha256(self._source)
         stem = self._checkpoint.stem if self._checkpoint else "model"
-        return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{self.engine_precision}-v{CACHE_FORMAT}"
+        prec = precision or self.engine_precision
+        return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{prec}-v{CACHE_FORMAT}"
 
-    def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str):
+    def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str,
+               precision: str | None = None):
         from .engines import build_engine, cache_dir_for, prune_stale
 
         cache_dir = cache_dir_for(self._checkpoint)
-        runner, reused = build_engine(self.backend, self.engine_precision, module, inputs, input_names,
+        runner, reused = build_engine(self.backend, precision or self.engine_precision, module, inputs, input_names,
                                       output_names, cache_dir, key, self.device, torch.get_num_threads(), self.log)
         beside = self._checkpoint is not None and cache_dir == self._checkpoint.resolve().parent / ".engine_cache"
         if not reused and beside:
@@ -217,8 +227,10 @@ class Predictor:
                 from sc_ros.data.crops import CROP_H, CROP_W, N_SCALARS
 
                 example = (torch.zeros(2, 6, CROP_H, CROP_W), torch.zeros(2, N_SCALARS))
+                # the refiner is small: an int8 network keeps it in f32 (no calibration crops needed)
+                prec = "f32" if self.engine_precision == "int8" else self.engine_precision
                 runner = self._build(lambda: fold_batchnorm(refiner.cpu()).float(), example, ("crops", "scalars"),
-                                     ("out",), self._key("refiner", CROP_W, CROP_H))
+                                     ("out",), self._key("refiner", CROP_W, CROP_H, prec), prec)
 
                 def run_engine(crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
                     feeds = {"crops": np.ascontiguousarray(crops.float().cpu().numpy()),

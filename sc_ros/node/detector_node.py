@@ -232,6 +232,7 @@ class StereoCenterNetCore:
             path = self.p["model_path"] or str(default_model_path())
             size = (self.p["input_width"], self.p["input_height"])
             self.detector = StereoDetector(path, device=self.p["device"], backend=self.p["backend"],
+                                           precision=self.p["precision"],
                                            log=self.log.info, input_size=size if all(size) else None,
                                            **{k: self.p[k] for k in DETECTOR_OPTIONS})
         else:

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sc_ros.model.engines import BACKENDS
+from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
 
@@ -38,7 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drop objects whose box solve leaves an RMS residual above PX pixels (default 20; "
                         "scaled up for boxes over 100 px tall)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="auto, fp32, bf16, or int8 (OpenVINO only, post-training quantised)")
     p.add_argument("--backend", choices=BACKENDS, default="auto",
                    help="inference engine; auto = the fastest installed on this machine (sc_ros.model.engines)")
     p.add_argument("--limit", type=int, default=None, help="only the first N images")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from sc_ros.model.engines import BACKENDS
+from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES, SOLVE_MAX_RESIDUAL_PX
 from sc_ros.pipeline.tracking import tracking_params
 
@@ -32,6 +32,9 @@ PARAMS: tuple[Param, ...] = (
     Param("device", "cpu", "Inference device: cpu, cuda or cuda:N.", read_only=True),
     Param("backend", "auto", "Inference engine: auto (the fastest installed here, logged at start), torch, "
           "openvino or onnxruntime; a missing engine falls back to torch.", read_only=True, choices=BACKENDS),
+    Param("precision", "auto", "Inference precision: auto (bf16 where the CPU has bf16 units, else fp32), fp32, "
+          "bf16, or int8 (OpenVINO only: post-training quantised network, about 1.9x faster on AVX2, "
+          "Car AP_3D@0.7 -0.9; calibrated once, cached).", read_only=True, choices=PRECISIONS),
     Param("input_width", 0, "Fixed network input width in pixels (multiple of 32); 0 = camera-normalised "
           "input (the default: focal length resampled to the model's training focal).",
           read_only=True, range=(0, 4096)),
@@ -116,7 +119,7 @@ def validate(name: str, value: Any) -> str | None:
 
 
 # Model-load parameters (read-only) that go to the StereoDetector constructor as they are.
-DETECTOR_LOAD_OPTIONS = ("device", "backend")
+DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "occluder_min_score", "keypoint_threshold", "max_detections",
