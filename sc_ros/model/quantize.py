@@ -2,7 +2,7 @@
 rendered by the project's own generator.
 
 Why int8: on a CPU without bf16 units (AVX2 only) OpenVINO's int8 convolutions run the
-ResNet-18 network about 1.9x faster than f32 (640x192: 241 vs 459 ms on a 2-core AMD EPYC,
+ResNet-18 network about 2x faster than f32 (640x192: 146 vs 291 ms on a 2-core AMD EPYC,
 README "Inference backends"), at a measured cost in accuracy (Car AP_3D@0.7 49.79 against 50.65
 on the held-out val set, 150 frames). It is opt-in (``precision int8``), never chosen by ``auto``.
 

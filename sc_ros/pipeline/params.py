@@ -33,7 +33,7 @@ PARAMS: tuple[Param, ...] = (
     Param("backend", "auto", "Inference engine: auto (the fastest installed here, logged at start), torch, "
           "openvino or onnxruntime; a missing engine falls back to torch.", read_only=True, choices=BACKENDS),
     Param("precision", "auto", "Inference precision: auto (bf16 where the CPU has bf16 units, else fp32), fp32, "
-          "bf16, or int8 (OpenVINO only: post-training quantised network, about 1.9x faster on AVX2, "
+          "bf16, or int8 (OpenVINO only: post-training quantised network, about 2x faster on AVX2, "
           "Car AP_3D@0.7 -0.9; calibrated once, cached).", read_only=True, choices=PRECISIONS),
     Param("input_width", 0, "Fixed network input width in pixels (multiple of 32); 0 = camera-normalised "
           "input (the default: focal length resampled to the model's training focal).",
