@@ -81,3 +81,20 @@ def test_export_shipped_model_with_defaults(tmp_path, capsys):
     msg = capsys.readouterr().out
     assert rc == 0 and out.is_file(), msg
     assert _worst_rel(msg) <= REL_TOL
+
+
+def test_export_int8_ir_of_the_shipped_model(tmp_path, capsys):
+    """``--int8``: the IR the node's precision int8 runs (quantised ops in the graph), checked on a
+    generator frame against INT8_REL_TOL; refused for ONNX."""
+    from sc_ros.model.export import INT8_REL_TOL
+    from sc_ros.pipeline.detector import default_model_path
+
+    out = tmp_path / "ir" / "r18_int8.xml"
+    rc = cli.main(["export", "--checkpoint", str(default_model_path()), "--out", str(out), "--int8"])
+    msg = capsys.readouterr().out
+    assert rc == 0 and f"tolerance {INT8_REL_TOL}" in msg, msg
+    assert _worst_rel(msg) <= INT8_REL_TOL
+    assert sorted(p.name for p in out.parent.iterdir()) == ["r18_int8.bin", "r18_int8.xml"]
+    assert "FakeQuantize" in out.read_text()
+    rc = cli.main(["export", "--checkpoint", str(default_model_path()), "--out", str(tmp_path / "m.onnx"), "--int8"])
+    assert rc == 1 and "--int8 needs --format openvino" in capsys.readouterr().err

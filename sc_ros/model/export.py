@@ -2,6 +2,7 @@
 
     sc-ros export --checkpoint models/stereo_centernet_r18_synth.pt --out r18.onnx [--format onnx]
     sc-ros export --checkpoint models/stereo_centernet_r18_synth.pt --out r18.xml --format openvino
+    sc-ros export --checkpoint models/stereo_centernet_r18_synth.pt --out r18_int8.xml --int8
 
 The exported graph takes ``left`` and ``right`` float32 (B, 3, H, W) RGB 0..255 tensors
 (normalisation is inside; H, W default to the model's input size) and returns the ACTIVATED
@@ -39,6 +40,12 @@ from .config import ModelConfig
 from .heads import activate
 
 REL_TOL = 1e-3
+# int8 (OpenVINO, --int8): quantisation error, not summation order, so a tolerance of another
+# kind; checked on generator frames (seed INT8_CHECK_SEED, not the calibration seed) rather than
+# random noise, which a network calibrated on images quantises badly. Measured on the shipped
+# model: worst head 0.065 of its scale.
+INT8_REL_TOL = 0.15
+INT8_CHECK_SEED = 4343
 FORMATS = ("onnx", "openvino")
 
 
@@ -131,8 +138,10 @@ def run_artefact(path: Path, fmt: str, feeds: dict[str, np.ndarray], names: Sequ
 
 def export(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, fmt: str = "onnx",
            width: int | None = None, height: int | None = None, opset: int = 17, check: bool = True,
-           seed: int = 0) -> dict:
-    """Export the network (BatchNorm folded) as ``fmt`` and check it (module doc).
+           seed: int = 0, int8: bool = False) -> dict:
+    """Export the network (BatchNorm folded) as ``fmt`` and check it (module doc). ``int8``
+    (openvino only): the IR is quantised as ``precision int8`` runs it (:mod:`.quantize`) and
+    checked on generator frames against ``INT8_REL_TOL``.
 
     Returns ``{"path", "format", "checked_with" (runtime name or None), "heads" (per-head
     differences, :func:`head_differences`) , "max_rel_diff"}``. Atomic: the final files appear
@@ -142,7 +151,10 @@ def export(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, fmt: str
 
     if fmt not in FORMATS:
         raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if int8 and fmt != "openvino":
+        raise ExportError("--int8 needs --format openvino (onnxruntime runs fp32 only here)")
     left, right = network_inputs(cfg, width, height, seed)
+    tol = INT8_REL_TOL if int8 else REL_TOL
     wrapper = ExportWrapper(fold_batchnorm(model).float().to(memory_format=torch.contiguous_format), cfg).eval()
     path = Path(path)
     if fmt == "openvino" and path.suffix != ".xml":
@@ -154,7 +166,15 @@ def export(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, fmt: str
     try:
         onnx_path = write_onnx(wrapper, (left, right), ("left", "right"), wrapper.names, tmpdir / "model.onnx", opset)
         art = onnx_path if fmt == "onnx" else onnx_to_openvino(onnx_path, tmpdir / "model.xml")
-        result = {"path": str(path), "format": fmt, "checked_with": None, "heads": {}, "max_rel_diff": None}
+        if int8:
+            from .quantize import calibration_feeds, quantize_ir
+
+            h, w = int(left.shape[2]), int(left.shape[3])
+            art = quantize_ir(art, calibration_feeds(w, h), tmpdir / "int8" / "model.xml")
+            frame = calibration_feeds(w, h, n=1, seed=INT8_CHECK_SEED)[0]
+            left, right = torch.from_numpy(frame["left"]), torch.from_numpy(frame["right"])
+        result = {"path": str(path), "format": fmt, "checked_with": None, "heads": {}, "max_rel_diff": None,
+                  "precision": "int8" if int8 else "f32", "tolerance": tol}
         if check:
             try:
                 got = run_artefact(art, fmt, {"left": left.numpy(), "right": right.numpy()}, wrapper.names)
@@ -166,10 +186,10 @@ def export(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, fmt: str
             worst = max(heads, key=lambda n: heads[n]["rel"])
             result.update(checked_with="onnxruntime" if fmt == "onnx" else "openvino", heads=heads,
                           max_rel_diff=heads[worst]["rel"])
-            if heads[worst]["rel"] > REL_TOL:
+            if heads[worst]["rel"] > tol:
                 h = heads[worst]
                 raise ExportError(f"{fmt} output of head {worst!r} differs from torch by {h['max_abs']:.3g} "
-                                  f"= {h['rel']:.3g} of its scale {h['scale']:.3g} (> {REL_TOL}); nothing written")
+                                  f"= {h['rel']:.3g} of its scale {h['scale']:.3g} (> {tol}); nothing written")
         if fmt == "onnx":
             os.replace(art, path)
         else:  # the weights first: an .xml never names a missing .bin
@@ -196,6 +216,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height", type=int, default=None, help="input height (default: the model's)")
     parser.add_argument("--opset", type=int, default=17)
     parser.add_argument("--no-check", action="store_true", help="skip running the file and comparing with torch")
+    parser.add_argument("--int8", action="store_true",
+                        help="openvino: quantise to int8 as precision int8 does (checked on generator frames)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         model, meta = load_model(args.checkpoint)
-        res = export(model, meta["config"], out, fmt, args.width, args.height, args.opset, check=not args.no_check)
+        res = export(model, meta["config"], out, fmt, args.width, args.height, args.opset, check=not args.no_check,
+                     int8=args.int8)
     except (ExportError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -220,6 +243,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         worst = max(res["heads"].values(), key=lambda h: h["rel"])
         extra = (f"; checked with {res['checked_with']}: worst head differs by {worst['max_abs']:.2e} "
-                 f"= {res['max_rel_diff']:.2e} of its output scale (tolerance {REL_TOL})")
+                 f"= {res['max_rel_diff']:.2e} of its output scale (tolerance {res['tolerance']})")
     print(f"wrote {res['path']} ({fmt}){extra}")
     return 0
