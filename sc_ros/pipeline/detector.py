@@ -141,8 +141,9 @@ class StereoDetector:
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
     one), ``max_input_pixels`` (pixel budget of the camera-normalised input, 0 = none),
-    ``occluder_min_score`` (only detections of this centre score or more hide others in the
-    occlusion screening; default the checkpoint's centre threshold, so that a lower
+    ``occluder_min_score`` (only detections of this centre score or more hide others: they paint
+    the occlusion screening, mask farther objects' alignment pixels and share the alignment's
+    pixel budget; default the checkpoint's centre threshold, so that a lower
     ``score_threshold`` only adds detections and leaves the confident ones as they were),
     ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
     """
@@ -180,7 +181,7 @@ class StereoDetector:
             "align_window_min_m": 1.0, "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints,
             "orientation": "network", "dims_refiner": True, "solve_max_residual_px": SOLVE_MAX_RESIDUAL_PX,
             "max_input_pixels": DEFAULT_MAX_INPUT_PIXELS,
-            # only detections this confident hide others in the screening (screen_occlusion)
+            # only detections this confident hide others (screening, alignment mask and budget)
             "occluder_min_score": cfg.center_threshold,
         }
         self.last_timing: dict[str, float] = {}
