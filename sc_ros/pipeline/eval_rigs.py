@@ -35,6 +35,7 @@ DEFAULT_SEED = 9001  # no training or tuning run used it (models/README.md lists
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from sc_ros.data.rigs import PRESETS
+    from sc_ros.model.engines import PRECISIONS
 
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
     p.add_argument("--rigs", default=",".join(PRESETS), help="comma-separated rig presets (default: %(default)s)")
@@ -45,7 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-input-pixels", type=int, default=None, help="detector pixel budget (default: its own)")
     p.add_argument("--workers", type=int, default=2, help="processes that render frames (default: 2)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto", help="int8: OpenVINO only")
 
 
 def sigma_z(z: np.ndarray, fb: float, disparity_sigma: float = DISPARITY_SIGMA_PX) -> np.ndarray:
