@@ -43,13 +43,14 @@ def main() -> None:
     from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     torch.set_num_threads(2)
-    det = StereoDetector(default_model_path())
     recs = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         rows = {}
-        for name in PRESETS:
+        for name in PRESETS:  # all rendered (forked workers) before the detector starts its threads
             render_rig(root / name / "data", name, FRAMES, DEFAULT_SEED, 2)
+        det = StereoDetector(default_model_path())
+        for name in PRESETS:
             rows[name] = r = evaluate_rig(det, name, root / name / "data", root / name / "pred")
             worst = max((b["ratio"] for b in r["depth"] if b["ratio"] is not None), default=float("nan"))
             detail = {"frames": FRAMES, "seed": DEFAULT_SEED, "network_input": r["network_input"],

@@ -44,7 +44,7 @@ def test_eval_rigs_end_to_end(tmp_path, capsys):
     out = tmp_path / "er"
     js = tmp_path / "rigs.json"
     assert main(["eval-rigs", "--rigs", "kitti,hd720_b012", "--frames", "2", "--seed", "4", "--out", str(out),
-                 "--json", str(js), "--precision", "fp32", "--workers", "1"]) == 0
+                 "--json", str(js), "--precision", "fp32", "--workers", "2"]) == 0
     text = capsys.readouterr().out
     assert "kitti" in text and "hd720_b012" in text and "sigma_z" in text
     doc = json.loads(js.read_text())

@@ -191,16 +191,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --frames must be >= 1, got {args.frames}", file=sys.stderr)
         return 2
     opts = {} if args.max_input_pixels is None else {"max_input_pixels": int(args.max_input_pixels)}
+    ckpt = Path(args.checkpoint or default_model_path())
+    if not ckpt.is_file():
+        print(f"error: checkpoint {ckpt} not found", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    # Every rig is rendered before the detector exists: the render workers are forked, and a fork
+    # taken after the inference engine has started its thread pools can deadlock in the child
+    # (seen: the second rig's workers hung forever after the first rig's detection).
+    for name in names:
+        render_rig(out / name / "data", name, args.frames, args.seed, args.workers)
     try:
-        det = StereoDetector(args.checkpoint or default_model_path(), device=args.device,
-                             precision=args.precision, **opts)
+        det = StereoDetector(ckpt, device=args.device, precision=args.precision, **opts)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     rows = {}
     for name in names:
-        render_rig(out / name / "data", name, args.frames, args.seed, args.workers)
         rows[name] = evaluate_rig(det, name, out / name / "data", out / name / "pred", quiet=False)
     sys.stdout.write(format_table(rows))
     g = goals(rows)
