@@ -95,8 +95,8 @@ def network_records(names: list[str], quick: bool) -> list[dict]:
     torch.manual_seed(0)
     cfg = ModelConfig(backbone="resnet18")
     model = StereoCenterNet(cfg).eval()
-    preds = {b: Predictor(model, cfg, precision=_spec(b)[1], backend=_spec(b)[0], log=lambda m: print(m))
-             for b in names}
+    preds = {b: Predictor(model, cfg, backend=be, precision=pr, log=lambda m: print(m))
+             for b in names for be, pr in [_spec(b)]}
     recs = []
     n = 4096
     for w, h in SIZES:
@@ -164,12 +164,12 @@ def pipeline_records(names: list[str], quick: bool) -> list[dict]:
             for b in names:
                 for kind in ("cold", "cached"):
                     t0 = time.perf_counter()
-                    det = StereoDetector(ckpt, backend=_spec(b)[0], precision=_spec(b)[1], log=lambda m: None,
-                                         **opts)
+                    be, pr = _spec(b)
+                    det = StereoDetector(ckpt, backend=be, precision=pr, log=lambda m: None, **opts)
                     det.detect(frames[0].left, frames[0].right, frames[0].camera)
                     first.setdefault(b, {})[kind] = time.perf_counter() - t0
-            dets = {b: StereoDetector(ckpt, backend=_spec(b)[0], precision=_spec(b)[1], log=lambda m: None, **opts)
-                    for b in names}
+            dets = {b: StereoDetector(ckpt, backend=be, precision=pr, log=lambda m: None, **opts)
+                    for b in names for be, pr in [_spec(b)]}
         rows: dict[str, list[dict]] = {b: [] for b in names}
         wall: dict[str, list[float]] = {b: [] for b in names}
         for d in dets.values():  # warm-up

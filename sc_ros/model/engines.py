@@ -263,10 +263,10 @@ class OvRunner:
 
 def build_engine(backend: str, precision: str, module: Callable, inputs: Sequence, input_names: Sequence[str],
                  output_names: Sequence[str], cache_dir: Path, key: str, device: str = "cpu",
-                 threads: int = 0, log: Log = stderr_log, calibration: Callable[[], list] | None = None):
+                 threads: int = 0, log: Log = stderr_log):
     """Convert the module ``module()`` makes (called on a cache miss only; cached under ``key``)
     and load it: ``(runner, reused_cache)``. OpenVINO ``precision`` int8: the f32 IR is quantised
-    (:mod:`sc_ros.model.quantize`) over the feeds ``calibration()`` returns (called on a miss only).
+    (:func:`sc_ros.model.quantize.int8_ir`).
 
     A cached artefact that verifies but does not load (e.g. written by another engine version)
     is rebuilt once."""
@@ -277,11 +277,10 @@ def build_engine(backend: str, precision: str, module: Callable, inputs: Sequenc
         if backend == "onnxruntime":
             return [onnx_path]
         if precision == "int8":
-            from .quantize import calibration_feeds, quantize_ir
+            from .quantize import int8_ir
 
             f32 = onnx_to_openvino(onnx_path, tmp / "f32" / f"{key}.xml")
-            h, w = (int(d) for d in np.asarray(inputs[0].shape)[2:4])
-            xml = quantize_ir(f32, calibration() if calibration else calibration_feeds(w, h), tmp / f"{key}.xml")
+            xml = int8_ir(f32, tmp / f"{key}.xml", int(inputs[0].shape[3]), int(inputs[0].shape[2]))
             shutil.rmtree(tmp / "f32")
         else:
             xml = onnx_to_openvino(onnx_path, tmp / f"{key}.xml")

@@ -167,10 +167,10 @@ def export(model: nn.Module, cfg: ModelConfig, path: str | os.PathLike, fmt: str
         onnx_path = write_onnx(wrapper, (left, right), ("left", "right"), wrapper.names, tmpdir / "model.onnx", opset)
         art = onnx_path if fmt == "onnx" else onnx_to_openvino(onnx_path, tmpdir / "model.xml")
         if int8:
-            from .quantize import calibration_feeds, quantize_ir
+            from .quantize import calibration_feeds, int8_ir
 
             h, w = int(left.shape[2]), int(left.shape[3])
-            art = quantize_ir(art, calibration_feeds(w, h), tmpdir / "int8" / "model.xml")
+            art = int8_ir(art, tmpdir / "int8" / "model.xml", w, h)
             frame = calibration_feeds(w, h, n=1, seed=INT8_CHECK_SEED)[0]
             left, right = torch.from_numpy(frame["left"]), torch.from_numpy(frame["right"])
         result = {"path": str(path), "format": fmt, "checked_with": None, "heads": {}, "max_rel_diff": None,

@@ -62,3 +62,9 @@ def quantize_ir(xml_path: str | os.PathLike, feeds: list[dict[str, np.ndarray]],
     out_xml = Path(out_xml)
     ov.save_model(q, str(out_xml), compress_to_fp16=False)
     return out_xml
+
+
+def int8_ir(xml_path: str | os.PathLike, out_xml: str | os.PathLike, width: int, height: int) -> Path:
+    """The f32 IR ``xml_path`` (network input ``width`` x ``height``) quantised as ``precision int8``
+    runs it and ``sc-ros export --int8`` writes it: calibrated on :func:`calibration_feeds`."""
+    return quantize_ir(xml_path, calibration_feeds(width, height), out_xml)
