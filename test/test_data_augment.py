@@ -230,3 +230,26 @@ def test_training_config_render_from():
     assert (s.width, s.height) == (621, 188)
     with pytest.raises(ConfigError, match="data.render_from"):
         build_source({**data, "render_from": [1242]}, cfg)
+
+
+def test_a_window_over_a_tall_frame_holds_a_labelled_object():
+    """A 640x480 frame cut to 640x192 windows: every window keeps one of the two labelled boxes
+    whole (a uniform offset would often show neither), both boxes are picked, and a frame
+    without labels still gets windows at many offsets."""
+    cam = kitti_like_camera().scaled(640 / 1242, 480 / 375)
+    img = np.zeros((480, 640, 3), np.uint8)
+    labs = [KittiLabel("Pedestrian", 0.0, 0, 0.1, np.array([100.0, y, 130.0, y + 70.0]), np.array([1.7, 0.6, 0.8]),
+                       np.array([0.0, 1.7, 10.0]), 0.0) for y in (20.0, 380.0)]
+    s = StereoSample("2", img, img, cam, labs)
+    rng = np.random.default_rng(3)
+    kept = set()
+    for _ in range(60):
+        out = augment.crop_or_pad(s, rng, 640, 192)
+        assert out.left.shape == (192, 640, 3)
+        whole = [lab for lab in out.labels if lab.bbox[3] - lab.bbox[1] >= 69.9]
+        assert whole, [lab.bbox for lab in out.labels]
+        kept.update(round(float(lab.bbox[1] - out.camera.cy + s.camera.cy)) for lab in whole)
+    assert kept == {20, 380}
+    empty = StereoSample("3", img, img, cam, [])
+    offsets = {round(float(s.camera.cy - augment.crop_or_pad(empty, rng, 640, 192).camera.cy)) for _ in range(40)}
+    assert len(offsets) > 20 and min(offsets) >= 0 and max(offsets) <= 480 - 192

@@ -218,17 +218,43 @@ class FocalNormalisedSource:
 
 def crop_or_pad(sample: StereoSample, rng: np.random.Generator | None, width: int, height: int) -> StereoSample:
     """To exactly ``width`` x ``height``: along an axis where the image is larger, a window at a
-    random offset (``rng``; None = the top-left window), along one where it is smaller, black
+    random offset that holds one labelled object picked at random (``rng``; None = the top-left
+    window; any offset when the frame has no labels), along one where it is smaller, black
     padding at the right/bottom (labels clipped, those leaving the window dropped; camera
     translated). A KITTI-sized frame reduced to 621x188 is only padded, as before."""
     W, H = sample.width, sample.height
     if (W, H) == (width, height):
         return sample
-    dx = -int(rng.integers(0, W - width + 1)) if W > width and rng is not None else 0
-    dy = -int(rng.integers(0, H - height + 1)) if H > height and rng is not None else 0
+    x0, y0 = 0, 0
+    if rng is not None and (W > width or H > height):
+        # The window holds a labelled object picked at random (whole where it fits): a uniform
+        # offset over a tall frame (640x480 rigs are 456 rows at the training focal, the window
+        # 192) often showed only sky or road, i.e. a training step without one object.
+        boxes = [lab.bbox for lab in sample.labels if lab.type != "DontCare"]
+        box = boxes[int(rng.integers(len(boxes)))] if boxes else None
+        x0 = _window_start(rng, W, width, None if box is None else (box[0], box[2]))
+        y0 = _window_start(rng, H, height, None if box is None else (box[1], box[3]))
+    dx, dy = -x0, -y0
     if dx == 0 and dy == 0:
         return pad_to(sample, width, height)
     return scale(sample, 1.0, (dx, dy), out_size=(width, height))
+
+
+def _window_start(rng: np.random.Generator, size: int, window: int, span: tuple[float, float] | None) -> int:
+    """Start (px) of a ``window``-long run inside ``size`` px, uniform among the starts that keep
+    ``span`` = (lo, hi) px inside the window (centred on it where it is longer than the window);
+    uniform over all starts without a span."""
+    if size <= window:
+        return 0
+    lo_all, hi_all = 0, size - window
+    if span is None:
+        return int(rng.integers(lo_all, hi_all + 1))
+    a, b = float(span[0]), float(span[1])  # pixel coordinates: a window starting at s holds s .. s + window - 1
+    if b - a >= window - 1:
+        return int(np.clip(round((a + b - window) / 2), lo_all, hi_all))
+    lo = int(np.clip(np.ceil(b - (window - 1)), lo_all, hi_all))
+    hi = int(np.clip(np.floor(a), lo_all, hi_all))
+    return int(rng.integers(lo, max(lo, hi) + 1))
 
 
 def random_scale(sample: StereoSample, rng: np.random.Generator, prob: float = 0.5,

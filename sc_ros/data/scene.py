@@ -57,6 +57,7 @@ class SceneConfig:
     parking_prob: float = 0.45      # per side: on-street parking strip
     pedestrian_rate: float = 1.0    # scales pedestrian counts
     cyclist_prob: float = 0.3       # frame has cyclists
+    cyclist_rate: float = 1.0       # scales the extra cyclists of such a frame (1 + Poisson(0.6 x this))
     van_fraction: float = 0.1       # share of vehicles that are vans
     random_yaw_cars: float = 0.6    # expected cars with any yaw (crossing, turning)
     clutter: float = 1.0            # scales trees and poles
@@ -605,7 +606,7 @@ def _populate(rng, placer: _Placer, lay: dict, cfg: SceneConfig) -> None:
                        (np.pi / 2 if rng.random() < 0.5 else -np.pi / 2) + rng.normal(0, 0.2), margin=0.08)
     # Cyclists near the road edges, along the road.
     if rng.random() < cfg.cyclist_prob:
-        for _ in range(1 + (rng.poisson(0.6))):
+        for _ in range(1 + (rng.poisson(0.6 * cfg.cyclist_rate))):
             right = rng.random() < 0.6
             a = (a_left + n * lw - u(0.5, 1.2)) if right else (a_left + u(0.5, 1.2))
             if rng.random() < 0.25:
