@@ -72,3 +72,26 @@ def test_synth_rig_presets_and_random_rigs(tmp_path, capsys):
     assert "leave out --width/--height" in capsys.readouterr().err
     assert main(["synth", "--frames", "1", "--rig", "zed2", "--out", str(tmp_path / "x")]) == 2
     assert "unknown rig 'zed2'" in capsys.readouterr().err
+
+
+def test_synth_scene_knobs(tmp_path, capsys):
+    """``--scene KEY=VALUE`` reaches the scene sampler (more pedestrians and cyclists than the
+    default scenes of the same seed), is recorded in synth.json, and a bad knob is an error."""
+    base = ["synth", "--frames", "6", "--seed", "5"]
+    assert main(base + ["--out", str(tmp_path / "d")]) == 0
+    assert main(base + ["--out", str(tmp_path / "p"), "--scene", "pedestrian_rate=4", "--scene", "cyclist_prob=1",
+                        "--scene", "cyclist_rate=3"]) == 0
+
+    def count(root, cls):
+        ds = KittiObjectDataset(root, split=None, classes=None)
+        return sum(lab.type == cls for i in range(len(ds)) for lab in ds.labels(i))
+
+    assert count(tmp_path / "p", "Pedestrian") > 2 * max(1, count(tmp_path / "d", "Pedestrian"))
+    assert count(tmp_path / "p", "Cyclist") >= 6 > count(tmp_path / "d", "Cyclist")
+    scene = json.loads((tmp_path / "p" / "synth.json").read_text())["scene"]
+    assert scene["pedestrian_rate"] == 4.0 and scene["cyclist_prob"] == 1.0 and scene["cyclist_rate"] == 3.0
+    capsys.readouterr()
+    assert main(base + ["--out", str(tmp_path / "x"), "--scene", "pedestrians=4"]) == 2
+    assert "--scene 'pedestrians=4'" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "x"), "--scene", "cyclist_prob=lots"]) == 2
+    assert "not a number" in capsys.readouterr().err

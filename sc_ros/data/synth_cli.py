@@ -15,6 +15,7 @@ The same ``--seed`` gives bit-identical files, whatever ``--workers``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -49,17 +50,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--png-compression", type=int, default=1, choices=range(10), metavar="0-9",
                    help="PNG compression level (default: 1)")
     p.add_argument("--force", action="store_true", help="write into a directory that already holds a dataset")
+    p.add_argument("--scene", action="append", default=[], metavar="KEY=VALUE",
+                   help="scene sampling knob of sc_ros.data.scene.SceneConfig, e.g. pedestrian_rate=3 "
+                        "(repeatable; the training recipes' frames, models/README.md)")
     p.add_argument("--sequence", type=int, default=0, metavar="N",
                    help="write N temporally coherent drives of --frames frames each in the KITTI tracking layout "
                         "(sc_ros/data/sequence.py) instead of independent frames")
     p.add_argument("--fps", type=float, default=10.0, help="frame rate of --sequence drives (default: 10)")
 
 
+def scene_config(items: list[str]):
+    """``SceneConfig`` from ``KEY=VALUE`` strings (numbers); ValueError naming the bad item."""
+    from dataclasses import fields
+
+    from sc_ros.data.scene import SceneConfig
+
+    known = {f.name: f.type for f in fields(SceneConfig)}
+    values = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or key.strip() not in known:
+            raise ValueError(f"--scene {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(known))}")
+        try:
+            values[key.strip()] = float(text)
+        except ValueError:
+            raise ValueError(f"--scene {item!r}: {text!r} is not a number") from None
+        if values[key.strip()] < 0:
+            raise ValueError(f"--scene {item!r}: must be >= 0")
+    return SceneConfig(**values)
+
+
 def _config(args):
     from sc_ros.data.synth import SynthConfig
 
     return SynthConfig(width=args.width or 1242, height=args.height or 375, calib_jitter=args.calib_jitter,
-                       calib_per_frame=args.calib_per_frame, rig=args.rig)
+                       calib_per_frame=args.calib_per_frame, rig=args.rig, scene=scene_config(args.scene))
 
 
 _WORKER: dict = {}
@@ -130,6 +155,12 @@ def _validate(args) -> str | None:
         return f"--sequence must be >= 0, got {args.sequence}"
     if args.preview_frames < 1:
         return f"--preview-frames must be >= 1, got {args.preview_frames}"
+    try:
+        scene_config(args.scene)
+    except ValueError as e:
+        return str(e)
+    if args.scene and args.sequence:
+        return "--scene sets the knobs of independent frames; --sequence drives have their own (sc_ros/data/sequence.py)"
     img2 = Path(args.out) / "training" / "image_2"
     if img2.is_dir() and any(img2.iterdir()) and not args.force:
         return f"{args.out}: already holds a dataset (use --force to write into it)"
@@ -179,7 +210,8 @@ def run(args) -> int:
     info = {"generator": "sc_ros.data.synth", "seed": args.seed, "frames": args.frames, "width": size[0],
             "height": size[1], "rig": rig, "val_fraction": args.val_fraction,
             "calib_jitter": args.calib_jitter,
-            "calib_per_frame": bool(args.calib_per_frame), "train": len(train), "val": len(val), "labels": stats}
+            "calib_per_frame": bool(args.calib_per_frame), "scene": dataclasses.asdict(cfg.scene),
+            "train": len(train), "val": len(val), "labels": stats}
     fd, tmp = tempfile.mkstemp(prefix=".synth.", suffix=".tmp", dir=out)
     with os.fdopen(fd, "w") as fh:
         json.dump(info, fh, indent=2)
