@@ -160,7 +160,7 @@ def _validate(args) -> str | None:
     except ValueError as e:
         return str(e)
     if args.scene and args.sequence:
-        return "--scene sets the knobs of independent frames; --sequence drives have their own (sc_ros/data/sequence.py)"
+        return "--scene sets the knobs of independent frames; --sequence drives have their own (data/sequence.py)"
     img2 = Path(args.out) / "training" / "image_2"
     if img2.is_dir() and any(img2.iterdir()) and not args.force:
         return f"{args.out}: already holds a dataset (use --force to write into it)"
