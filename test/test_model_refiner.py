@@ -242,3 +242,18 @@ def test_train_refiner_cli_reports_bad_input(tiny_folder, tmp_path, capsys):
     assert "unknown dimension" in capsys.readouterr().err
     assert main(["train-refiner", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "x.pt")]) == 2
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_refiner_errors_are_reported_per_class():
+    from sc_ros.train.refiner import per_class_errors
+
+    cls = np.array(["Car", "Pedestrian", "Car", "Pedestrian", "Pedestrian"])
+    gt = np.array([[1.5, 1.6, 3.9], [1.7, 0.6, 0.8], [1.5, 1.6, 3.9], [1.7, 0.6, 0.8], [1.7, 0.6, 0.8]])
+    before = gt + np.array([[0.2, 0.0, 0.4], [0.1, 0.3, 0.0], [0.2, 0.0, 0.4], [0.1, 0.3, 0.0], [0.1, 0.3, 0.0]])
+    after = gt + np.array([[0.05, 0.0, 0.4], [0.1, 0.1, 0.0], [0.05, 0.0, 0.4], [0.1, 0.1, 0.0], [0.1, 0.1, 0.0]])
+    per = per_class_errors(cls, before, after, gt)
+    assert list(per) == ["Car", "Pedestrian"]
+    assert per["Car"]["examples"] == 2 and per["Pedestrian"]["examples"] == 3
+    np.testing.assert_allclose(per["Car"]["median_abs_error_m"]["h"], [0.2, 0.05])
+    np.testing.assert_allclose(per["Pedestrian"]["median_abs_error_m"]["w"], [0.3, 0.1])
+    np.testing.assert_allclose(per["Pedestrian"]["median_abs_error_m"]["l"], [0.0, 0.0], atol=1e-12)

@@ -41,7 +41,7 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
     n_img = min(limit, len(ds)) if limit else len(ds)
     names = det.class_names
     parts: dict[str, list] = {k: [] for k in ("crops", "scalars", "net", "gt", "box_left", "box_right",
-                                              "gt_left", "gt_right")}
+                                              "gt_left", "gt_right", "cls")}
     for i in range(n_img):
         s = ds[i]
         d, bl, br = det.network_detections(s.left, s.right, s.camera)
@@ -66,6 +66,7 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
         parts["box_right"].append(br[keep])
         parts["gt_left"].append(np.array([gts[k].bbox for k in j[keep]], np.float64))
         parts["gt_right"].append(gt_right_boxes([gts[k] for k in j[keep]], cam))
+        parts["cls"].append(np.array([gts[k].type for k in j[keep]]))
         if log and (i + 1) % 200 == 0:
             log(f"  {root}: {i + 1}/{n_img} images, {sum(len(c) for c in parts['crops'])} examples")
     if not parts["crops"]:
@@ -77,6 +78,16 @@ def median_errors(before: np.ndarray, after: np.ndarray, gt: np.ndarray, names) 
     """Median |error| of each column, before -> after."""
     return {n: [float(np.median(np.abs(before[:, k] - gt[:, k]))), float(np.median(np.abs(after[:, k] - gt[:, k])))]
             for k, n in enumerate(names)}
+
+
+def per_class_errors(classes: np.ndarray, before: np.ndarray, after: np.ndarray, gt: np.ndarray) -> dict[str, dict]:
+    """:func:`median_errors` of the dims (h, w, l metres) per class name: ``{cls: {"examples": n,
+    "median_abs_error_m": {dim: [before, after]}}}``."""
+    classes = np.asarray(classes)
+    return {str(c): {"examples": int((classes == c).sum()),
+                     "median_abs_error_m": median_errors(before[classes == c], after[classes == c],
+                                                         gt[classes == c], DIM_NAMES)}
+            for c in sorted(set(classes.tolist()))}
 
 
 BOX_EDGES = ("left x1", "left y1", "left x2", "left y2", "right x1", "right x2")
@@ -184,6 +195,12 @@ def run(args: argparse.Namespace) -> int:
             record["val"] = {"data": str(args.val), "examples": int(len(v["crops"])), "median_abs_error_m": err}
             for n, (a, b) in err.items():
                 log(f"val {n}: median |error| {a:.3f} -> {b:.3f} m{'' if n in cfg.apply else ' (not applied)'}")
+            if len(set(v["cls"])) > 1:  # per class too: one class's gain can hide another's loss
+                per = per_class_errors(v["cls"], v["net"], decode(v["net"], corr[:, :3], full), v["gt"])
+                record["val"]["per_class"] = per
+                for c, r in per.items():
+                    log(f"val {c} ({r['examples']}): "
+                        + ", ".join(f"{n} {a:.3f} -> {b:.3f} m" for n, (a, b) in r["median_abs_error_m"].items()))
             if cfg.boxes:
                 bl, br = decode_boxes(v["box_left"], v["box_right"], corr[:, 3:])
                 e = median_errors(box_edges(v["box_left"], v["box_right"]), box_edges(bl, br),
