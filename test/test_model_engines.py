@@ -274,3 +274,39 @@ def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
             assert ok, (a.box_left, a.location)
         n += len(want)
     assert n >= 3
+
+
+def test_engines_are_kept_for_a_few_input_sizes_and_further_sizes_run_torch(tmp_path, monkeypatch):
+    """Each engine is compiled for one input size: frames of ever new sizes (many rigs) would
+    convert and keep one per frame (4 GB and 19 GB of memory for 600 random-rig frames). Beyond
+    ``max_engine_sizes`` a size runs on torch fp32 (same outputs, one log line), and the disk keeps
+    the newest ``MAX_CACHED_SIZES`` conversions of a checkpoint."""
+    from sc_ros.model import infer
+
+    monkeypatch.delenv("SC_ROS_ENGINE_CACHE", raising=False)
+    monkeypatch.setattr(infer, "MAX_CACHED_SIZES", 2)
+    ckpt = _small_checkpoint(tmp_path / "m.pt")
+    model, meta = load_model(ckpt)
+    log = Lines()
+    p = Predictor(model, meta["config"], precision="fp32", backend="openvino", checkpoint=ckpt, log=log,
+                  max_engine_sizes=2)
+    ref = Predictor(model, meta["config"], precision="fp32", backend="torch")
+    g = np.random.default_rng(5)
+    for h, w in ((64, 128), (64, 160), (96, 128), (64, 192), (64, 160)):
+        left = images_to_tensor([g.integers(0, 256, (h, w, 3), dtype=np.uint8)])
+        right = images_to_tensor([g.integers(0, 256, (h, w, 3), dtype=np.uint8)])
+        got, want = p.forward(left, right), ref.forward(left, right)
+        assert all(_rel(got[k], want[k]) <= REL_TOL for k in want), (h, w)
+    assert sorted(p._engines) == [(64, 128), (64, 160)]      # the first two sizes; (64, 160) again: its engine
+    assert p.fallback_frames == 2 and p.backend == "openvino"
+    assert sum("run on torch fp32" in m for m in log) == 1 and "96x128" not in " ".join(log)
+    assert any("128x96" in m for m in log)
+    assert len(_cache_files(tmp_path, ".bin")) == 2
+    # a third size through another predictor of the same checkpoint: the oldest conversion goes
+    q = Predictor(model, meta["config"], precision="fp32", backend="openvino", checkpoint=ckpt, log=Lines())
+    q.forward(*(images_to_tensor([g.integers(0, 256, (64, 224, 3), dtype=np.uint8)]) for _ in range(2)))
+    names = sorted(f.name for f in _cache_files(tmp_path, ".bin"))
+    assert len(names) == 2 and any("-net-224x64-" in n for n in names) and not any("-net-128x64-" in n for n in names)
+    assert len(list((tmp_path / ".engine_cache").glob("*.json"))) == 2
+    with pytest.raises(ValueError, match="max_engine_sizes"):
+        Predictor(model, meta["config"], backend="openvino", checkpoint=ckpt, max_engine_sizes=0)

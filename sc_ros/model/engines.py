@@ -39,6 +39,7 @@ artefact fails verification and is rebuilt, never loaded.
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import importlib
 import json
@@ -170,6 +171,25 @@ def prune_stale(cache_dir: Path, stem: str, sha: str) -> list[Path]:
         if m and m.group(1) != sha[:16] and p.is_file():
             p.unlink(missing_ok=True)
             gone.append(p)
+    return gone
+
+
+def prune_sizes(cache_dir: Path, prefix: str, keep: int) -> list[Path]:
+    """Keep the ``keep`` newest cached conversions whose key starts with ``prefix`` (one checkpoint's
+    network at its input sizes; manifests by modification time) and remove the others' files: a
+    detector fed frames of many sizes would otherwise fill the disk (about 17 MB a size)."""
+    manifests = sorted((p for p in cache_dir.glob(f"{glob.escape(prefix)}*.json") if p.is_file()),
+                       key=lambda p: p.stat().st_mtime, reverse=True)
+    gone = []
+    for m in manifests[keep:]:
+        try:
+            names = list(json.loads(m.read_text()).get("files", {}))
+        except (OSError, ValueError, AttributeError):
+            names = []
+        for p in [*(cache_dir / n for n in names), m]:
+            if p.is_file():
+                p.unlink(missing_ok=True)
+                gone.append(p)
     return gone
 
 

@@ -42,6 +42,11 @@ from .engines import PRECISIONS  # defined there, torch-free, for the parameter 
 from .heads import activate
 from .network import images_to_tensor
 
+# Engines kept per predictor, one per input size (a node on one camera uses one; eval-rigs' four
+# presets four); frames of further sizes run on torch (Predictor._forward_fallback).
+MAX_ENGINE_SIZES = 4
+MAX_CACHED_SIZES = 8  # network conversions kept on disk per checkpoint (engines.prune_sizes)
+
 
 def engine_precision(backend: str, precision: str = "auto") -> str:
     """An engine's inference precision for ``precision`` in ``PRECISIONS``: OpenVINO bf16 where asked
@@ -135,8 +140,15 @@ class Predictor:
 
     def __init__(self, model: torch.nn.Module, cfg: ModelConfig, precision: str = "auto",
                  device: str | torch.device = "cpu", compile: bool = False, backend: str = "torch",
-                 checkpoint: str | os.PathLike | None = None, log: Callable[[str], None] | None = None) -> None:
+                 checkpoint: str | os.PathLike | None = None, log: Callable[[str], None] | None = None,
+                 max_engine_sizes: int = MAX_ENGINE_SIZES) -> None:
         from .engines import choose_backend, stderr_log
+
+        if max_engine_sizes < 1:
+            raise ValueError(f"max_engine_sizes must be >= 1, got {max_engine_sizes}")
+        self.max_engine_sizes = int(max_engine_sizes)
+        self.fallback_frames = 0  # forwards of input sizes beyond max_engine_sizes (run on torch)
+        self._fallback: torch.nn.Module | None = None
 
         self.log = log if log is not None else stderr_log
         self.plan = select_precision(precision, device)
@@ -191,7 +203,7 @@ class Predictor:
 
     def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str,
                precision: str | None = None):
-        from .engines import build_engine, cache_dir_for, prune_stale
+        from .engines import build_engine, cache_dir_for, prune_sizes, prune_stale
 
         cache_dir = cache_dir_for(self._checkpoint)
         runner, reused = build_engine(self.backend, precision or self.engine_precision, module, inputs, input_names,
@@ -199,12 +211,17 @@ class Predictor:
         beside = self._checkpoint is not None and cache_dir == self._checkpoint.resolve().parent / ".engine_cache"
         if not reused and beside:
             prune_stale(cache_dir, self._checkpoint.stem, self._hash)
+            net = f"{self._checkpoint.stem}-{self._hash[:16]}-net-"  # _key's layout
+            if key.startswith(net):
+                prune_sizes(cache_dir, net, MAX_CACHED_SIZES)
         if self.cache_reused is None:
             self.cache_reused = reused
         return runner
 
     def _engine(self, h: int, w: int):
         runner = self._engines.get((h, w))
+        if runner is None and len(self._engines) >= self.max_engine_sizes:
+            return None  # the caller runs torch (forward)
         if runner is None:
             from .export import ExportWrapper
 
@@ -271,7 +288,10 @@ class Predictor:
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> dict[str, torch.Tensor]:
         """Float (B, 3, H, W) 0..255 tensors -> ACTIVATED head maps (float32)."""
         if self.backend != "torch":
-            runner = self._engine(int(left.shape[2]), int(left.shape[3]))
+            h, w = int(left.shape[2]), int(left.shape[3])
+            runner = self._engine(h, w)
+            if runner is None:
+                return self._forward_fallback(left, right, h, w)
             outs = runner.run({"left": np.ascontiguousarray(left.float().cpu().numpy()),
                                "right": np.ascontiguousarray(right.float().cpu().numpy())})
             return {n: torch.from_numpy(o) for n, o in zip(self.cfg.head_spec(), outs)}
@@ -296,6 +316,17 @@ class Predictor:
         with self.plan.autocast():
             raw = self._run(left, right)
         return activate(raw)
+
+    def _forward_fallback(self, left: torch.Tensor, right: torch.Tensor, h: int, w: int) -> dict[str, torch.Tensor]:
+        """An input size beyond ``max_engine_sizes``: torch fp32 on the same folded weights. Each
+        engine is compiled for one input size and kept, so a stream of ever new sizes (frames of
+        many rigs) would convert and hold one engine per frame (gigabytes; seconds a frame)."""
+        if self._fallback is None:
+            self.log(f"input size {w}x{h}: {self.max_engine_sizes} input sizes already have {self.name} engines; "
+                     "this and any further new size run on torch fp32 (a camera of one size needs one engine)")
+            self._fallback = fold_batchnorm(self._source.cpu()).float()
+        self.fallback_frames += 1
+        return activate(self._fallback(left.float().cpu(), right.float().cpu()))
 
     def predict(self, lefts, rights, center_threshold: float | None = None,
                 vertex_threshold: float | None = None) -> list[Detections2D3D]:
