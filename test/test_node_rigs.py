@@ -45,6 +45,7 @@ def test_node_accepts_a_1280x720_pair_and_reports_the_pixel_budget():
         assert client.spin_until(lambda: client.last_diag_values().get("network_input"), 10)
         d = client.last_diag_values()
         assert d["network_input"].startswith("672x384") and d["input_budget_limited"] == "false"
+        assert d.get("engine_fallback_frames", "0") == "0"  # one camera size: its engine runs every frame
         # a budget below the focal-normalised 660x371: scaled further, said once in the log
         assert client.set_params("/stereo_centernet", max_input_pixels=100000)[0].successful
         for k in range(2):

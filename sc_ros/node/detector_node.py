@@ -681,6 +681,10 @@ class StereoCenterNetCore:
             values["network_input"] = f"{ip.size[0]}x{ip.size[1]} ({ip.content[0]}x{ip.content[1]} image)"
             values["input_scale"] = f"{ip.scale[0]:.4f}"
             values["input_budget_limited"] = "true" if ip.budget_limited else "false"
+        pred = getattr(self.detector, "predictor", None)
+        if pred is not None and getattr(pred, "backend", "torch") != "torch":
+            # frames of input sizes beyond the engines' (sc_ros.model.infer.MAX_ENGINE_SIZES) run on torch
+            values["engine_fallback_frames"] = str(pred.fallback_frames)
         for slot, count in st_sync.unpaired().items():
             values[f"messages_unpaired.{slot}"] = str(count)
         for slot in self.topics:
