@@ -265,3 +265,18 @@ def test_dimension_loss_option(tmp_path):
     bad["model"].update(input_width=128, input_height=64)
     with pytest.raises(train.ConfigError, match="dimension loss"):
         train.Trainer(bad, source=src, augment=train.PadOnly(ModelConfig(**bad["model"])), quiet=True)
+
+
+def test_max_minutes_stops_on_the_clock_and_resumes(tmp_path):
+    """``train.max_minutes``: the run stops once that much time has passed (here at once after
+    the first step's check), saves a resumable ``last.pt`` and no ``model.pt``."""
+    src = BoxSource(4, 128, 64)
+    cfg = config(tmp_path / "a", max_steps=5, max_minutes=1e-9)
+    cfg["model"].update(input_width=128, input_height=64)
+    train.Trainer(cfg, source=src, augment=shift_augment, quiet=True).run()
+    ckpt = read_checkpoint(tmp_path / "a" / "last.pt")
+    assert ckpt["step"] == 0 and not (tmp_path / "a" / "model.pt").exists()
+    more = copy.deepcopy(ckpt["train_config"])
+    more["train"]["max_minutes"] = 0
+    train.Trainer(more, resume=ckpt, source=src, augment=shift_augment, quiet=True).run()
+    assert read_checkpoint(tmp_path / "a" / "last.pt")["step"] == 5
