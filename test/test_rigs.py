@@ -57,6 +57,18 @@ def test_random_rigs_stay_inside_their_documented_ranges():
         rigs.frame_rig("stereolabs", 0, 0)
 
 
+def test_mixed_rigs_are_half_kitti_half_random():
+    draws = [rigs.frame_rig("mixed", 5, i) for i in range(600)]
+    kitti = [r for r in draws if r == rigs.PRESETS["kitti"]]
+    assert 0.44 < len(kitti) / len(draws) < 0.56
+    others = [r for r in draws if r.name == "random"]
+    assert len(others) + len(kitti) == len(draws) and len({(r.width, r.height) for r in others}) == 6
+    assert rigs.frame_rig("mixed", 5, 17) == draws[17]
+    frame = generate_frame(5, next(i for i, r in enumerate(draws) if r.name == "kitti"),
+                           SynthConfig(rig="mixed", sensor_effects=False))
+    assert frame.sample.camera.size == (1242, 375) and frame.sample.camera.fx == pytest.approx(721.5377)
+
+
 @pytest.mark.parametrize("name", sorted(rigs.PRESETS))
 def test_every_preset_writes_calib_files_that_reproduce_the_rendered_projection(name, tmp_path):
     """Frames of every preset rig written in the KITTI layout: the calib file's P2/P3, read

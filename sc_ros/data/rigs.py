@@ -11,7 +11,7 @@ CameraInfo convention). The ``kitti`` preset is exactly the generator's KITTI ca
 own translation), so KITTI-rig datasets are unchanged.
 
 Random rigs (``--rig random``, :func:`random_rig`), each frame its own, drawn from the frame's
-seed stream:
+seed stream (``--rig mixed``: half the frames through the ``kitti`` preset, the rest random):
 
 - image size: one of :data:`RANDOM_SIZES` (KITTI 1242x375, 1280x720, 1920x1080, 640x480,
   1280x960, 1024x512) with equal probability;
@@ -96,7 +96,10 @@ PRESETS: dict[str, Rig] = {
     "fhd_b030": Rig("fhd_b030", 1920, 1080, 1400.0, 0.30, camera_height=1.6, pitch_deg=0.0),
     "vga_b006": Rig("vga_b006", 640, 480, 380.0, 0.06, camera_height=0.8, pitch_deg=0.0),
 }
-RIG_NAMES = (*PRESETS, "random")
+RIG_NAMES = (*PRESETS, "random", "mixed")
+# ``mixed``: a frame is the ``kitti`` preset with this probability, else a random rig: training that
+# keeps the benchmark camera in view while it learns the others (the KITTI rig's accuracy is a goal).
+MIXED_KITTI_SHARE = 0.5
 
 
 def fx_range(width: int) -> tuple[float, float]:
@@ -122,9 +125,13 @@ def random_rig(rng: np.random.Generator) -> Rig:
 
 def frame_rig(name: str, seed: int, index: int) -> Rig:
     """The rig of frame ``index`` of dataset ``seed``: the preset ``name``, or for ``random``
-    the frame's own draw (a pure function of (seed, index))."""
-    if name == "random":
-        return random_rig(np.random.default_rng(np.random.SeedSequence([int(seed), int(index), RIG_STREAM])))
+    the frame's own draw (a pure function of (seed, index)); for ``mixed`` the ``kitti`` preset with
+    probability :data:`MIXED_KITTI_SHARE`, else a random rig (another draw than ``random``'s)."""
+    if name in ("random", "mixed"):
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), RIG_STREAM]))
+        if name == "mixed" and rng.random() < MIXED_KITTI_SHARE:
+            return PRESETS["kitti"]
+        return random_rig(rng)
     try:
         return PRESETS[name]
     except KeyError:

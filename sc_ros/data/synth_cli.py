@@ -37,9 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, default=None, help="image width in pixels (default: 1242, KITTI)")
     p.add_argument("--height", type=int, default=None, help="image height in pixels (default: 375, KITTI)")
     p.add_argument("--rig", default=None, metavar="NAME",
-                   help="camera rig: a preset (kitti, hd720_b012, fhd_b030, vga_b006) or 'random' (a rig per "
+                   help="camera rig: a preset (kitti, hd720_b012, fhd_b030, vga_b006), 'random' (a rig per "
                         "frame: size, focal length, baseline, principal point, camera height, pitch; "
-                        "sc_ros.data.rigs); sets the image size, so not with --width/--height")
+                        "sc_ros.data.rigs) or 'mixed' (half the frames kitti, half random); sets the image "
+                        "size, so not with --width/--height")
     p.add_argument("--preview", metavar="PNG", help="also write a PNG grid of frames with their labels drawn")
     p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview grid (default: 6)")
     p.add_argument("--calib-jitter", type=float, default=0.0,
@@ -113,9 +114,10 @@ def _rig_info(name: str | None) -> dict | None:
         return None
     from sc_ros.data import rigs
 
-    if name != "random":
+    if name not in ("random", "mixed"):
         return rigs.PRESETS[name].to_dict()
-    return {"name": "random", "sizes": [list(s) for s in rigs.RANDOM_SIZES], "fx_px": list(rigs.FX_RANGE),
+    share = {"kitti_share": rigs.MIXED_KITTI_SHARE} if name == "mixed" else {}
+    return {"name": name, **share, "sizes": [list(s) for s in rigs.RANDOM_SIZES], "fx_px": list(rigs.FX_RANGE),
             "hfov_deg": list(rigs.HFOV_RANGE_DEG), "baseline_m": list(rigs.BASELINE_RANGE),
             "camera_height_m": list(rigs.HEIGHT_RANGE), "pitch_sd_deg": rigs.PITCH_SD_DEG,
             "pitch_max_deg": rigs.PITCH_MAX_DEG, "principal_point_sd": rigs.PP_SD, "principal_point_max": rigs.PP_MAX}

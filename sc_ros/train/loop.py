@@ -74,7 +74,7 @@ DEFAULTS: dict = {
         "render_height": 0,
         "render_from": None,    # synth: [W, H] render at this camera size, then area-reduce to the render size
         "synth": {},            # extra keyword arguments for the synthetic source
-        "rig": None,            # synth: a rig preset or "random" (sc_ros.data.rigs); sets the render size
+        "rig": None,            # synth: a rig preset, "random" or "mixed" (sc_ros.data.rigs); sets the render size
         "focal_px": None,       # resample every frame to this focal length (px): the model's training
                                 # focal, stored with the config in each checkpoint; the detector
                                 # normalises camera images to it (None: the legacy fixed render size)
