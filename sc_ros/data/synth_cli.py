@@ -66,17 +66,18 @@ def scene_config(items: list[str]):
 
     from sc_ros.data.scene import SceneConfig
 
-    known = {f.name: f.type for f in fields(SceneConfig)}
+    known = {f.name for f in fields(SceneConfig)}
     values = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or key.strip() not in known:
+        key = key.strip()
+        if not sep or key not in known:
             raise ValueError(f"--scene {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(known))}")
         try:
-            values[key.strip()] = float(text)
+            values[key] = float(text)
         except ValueError:
             raise ValueError(f"--scene {item!r}: {text!r} is not a number") from None
-        if values[key.strip()] < 0:
+        if values[key] < 0:
             raise ValueError(f"--scene {item!r}: must be >= 0")
     return SceneConfig(**values)
 

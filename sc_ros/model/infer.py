@@ -43,7 +43,7 @@ from .heads import activate
 from .network import images_to_tensor
 
 # Engines kept per predictor, one per input size (a node on one camera uses one; eval-rigs' four
-# presets four); frames of further sizes run on torch (Predictor._forward_fallback).
+# presets four); frames of further sizes run on torch (Predictor._start_fallback).
 MAX_ENGINE_SIZES = 4
 MAX_CACHED_SIZES = 8  # network conversions kept on disk per checkpoint (engines.prune_sizes)
 
@@ -148,7 +148,6 @@ class Predictor:
             raise ValueError(f"max_engine_sizes must be >= 1, got {max_engine_sizes}")
         self.max_engine_sizes = int(max_engine_sizes)
         self.fallback_frames = 0  # forwards of input sizes beyond max_engine_sizes (run on torch)
-        self._fallback: torch.nn.Module | None = None
 
         self.log = log if log is not None else stderr_log
         self.plan = select_precision(precision, device)
@@ -176,8 +175,7 @@ class Predictor:
                 why = f"backend {self.backend}: conversion failed ({type(e).__name__}: {e}): running torch"
                 self.backend, self.engine_precision = "torch", None
         if self.backend == "torch":
-            fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
-            self.model = fold_batchnorm(model.to(self.plan.device)).to(memory_format=fmt)
+            self.model = self._torch_model()
         self._run = self.model
         cache = "" if self.cache_reused is None else (", conversion cached" if self.cache_reused else ", converted")
         self.log(f"inference backend {self.name}{cache}: {why}")
@@ -192,14 +190,20 @@ class Predictor:
         return f"{self.backend} {self.engine_precision}"
 
     # ---- engines ------------------------------------------------------------------------------
-    def _key(self, part: str, w: int, h: int, precision: str | None = None) -> str:
-        from .engines import CACHE_FORMAT, file_sha256, state_sha256
+    def _key_prefix(self, part: str) -> str:
+        """``<checkpoint stem>-<hash>-<part>-``: the start of every cache key of ``part``."""
+        from .engines import file_sha256, state_sha256
 
         if self._hash is None:
             self._hash = file_sha256(self._checkpoint) if self._checkpoint else state_sha256(self._source)
         stem = self._checkpoint.stem if self._checkpoint else "model"
+        return f"{stem}-{self._hash[:16]}-{part}-"
+
+    def _key(self, part: str, w: int, h: int, precision: str | None = None) -> str:
+        from .engines import CACHE_FORMAT
+
         prec = precision or self.engine_precision
-        return f"{stem}-{self._hash[:16]}-{part}-{w}x{h}-{self.backend}-{prec}-v{CACHE_FORMAT}"
+        return f"{self._key_prefix(part)}{w}x{h}-{self.backend}-{prec}-v{CACHE_FORMAT}"
 
     def _build(self, module: Callable[[], torch.nn.Module], inputs, input_names, output_names, key: str,
                precision: str | None = None):
@@ -211,7 +215,7 @@ class Predictor:
         beside = self._checkpoint is not None and cache_dir == self._checkpoint.resolve().parent / ".engine_cache"
         if not reused and beside:
             prune_stale(cache_dir, self._checkpoint.stem, self._hash)
-            net = f"{self._checkpoint.stem}-{self._hash[:16]}-net-"  # _key's layout
+            net = self._key_prefix("net")
             if key.startswith(net):
                 prune_sizes(cache_dir, net, MAX_CACHED_SIZES)
         if self.cache_reused is None:
@@ -290,11 +294,11 @@ class Predictor:
         if self.backend != "torch":
             h, w = int(left.shape[2]), int(left.shape[3])
             runner = self._engine(h, w)
-            if runner is None:
-                return self._forward_fallback(left, right, h, w)
-            outs = runner.run({"left": np.ascontiguousarray(left.float().cpu().numpy()),
-                               "right": np.ascontiguousarray(right.float().cpu().numpy())})
-            return {n: torch.from_numpy(o) for n, o in zip(self.cfg.head_spec(), outs)}
+            if runner is not None:
+                outs = runner.run({"left": np.ascontiguousarray(left.float().cpu().numpy()),
+                                   "right": np.ascontiguousarray(right.float().cpu().numpy())})
+                return {n: torch.from_numpy(o) for n, o in zip(self.cfg.head_spec(), outs)}
+            self._start_fallback(h, w)  # then the torch path below
         if self.plan.channels_last:
             left = left.contiguous(memory_format=torch.channels_last)
             right = right.contiguous(memory_format=torch.channels_last)
@@ -317,16 +321,22 @@ class Predictor:
             raw = self._run(left, right)
         return activate(raw)
 
-    def _forward_fallback(self, left: torch.Tensor, right: torch.Tensor, h: int, w: int) -> dict[str, torch.Tensor]:
-        """An input size beyond ``max_engine_sizes``: torch fp32 on the same folded weights. Each
-        engine is compiled for one input size and kept, so a stream of ever new sizes (frames of
-        many rigs) would convert and hold one engine per frame (gigabytes; seconds a frame)."""
-        if self._fallback is None:
+    def _torch_model(self) -> torch.nn.Module:
+        """The BatchNorm-folded network of the torch path, on the plan's device and memory format."""
+        fmt = torch.channels_last if self.plan.channels_last else torch.contiguous_format
+        return fold_batchnorm(self._source.to(self.plan.device)).to(memory_format=fmt)
+
+    def _start_fallback(self, h: int, w: int) -> None:
+        """An input size beyond ``max_engine_sizes`` runs the torch path (the same folded weights;
+        built, and logged, on the first such frame). Each engine is compiled for one input size and
+        kept, so a stream of ever new sizes (frames of many rigs) would convert and hold one engine
+        per frame (gigabytes; seconds a frame)."""
+        if self.model is None:
             self.log(f"input size {w}x{h}: {self.max_engine_sizes} input sizes already have {self.name} engines; "
-                     "this and any further new size run on torch fp32 (a camera of one size needs one engine)")
-            self._fallback = fold_batchnorm(self._source.cpu()).float()
+                     f"this and any further new size run on torch {self.plan.name} "
+                     "(a camera of one size needs one engine)")
+            self.model = self._run = self._torch_model()
         self.fallback_frames += 1
-        return activate(self._fallback(left.float().cpu(), right.float().cpu()))
 
     def predict(self, lefts, rights, center_threshold: float | None = None,
                 vertex_threshold: float | None = None) -> list[Detections2D3D]:

@@ -190,13 +190,13 @@ def run(args: argparse.Namespace) -> int:
             from sc_ros.model.refiner import box_edges, decode, decode_boxes
 
             corr = predict(model, v["crops"], v["scalars"])
-            full = RefinerConfig(apply=DIM_NAMES, width=cfg.width)
-            err = median_errors(v["net"], decode(v["net"], corr[:, :3], full), v["gt"], DIM_NAMES)
+            refined = decode(v["net"], corr[:, :3], RefinerConfig(apply=DIM_NAMES, width=cfg.width))
+            err = median_errors(v["net"], refined, v["gt"], DIM_NAMES)
             record["val"] = {"data": str(args.val), "examples": int(len(v["crops"])), "median_abs_error_m": err}
             for n, (a, b) in err.items():
                 log(f"val {n}: median |error| {a:.3f} -> {b:.3f} m{'' if n in cfg.apply else ' (not applied)'}")
             if len(set(v["cls"])) > 1:  # per class too: one class's gain can hide another's loss
-                per = per_class_errors(v["cls"], v["net"], decode(v["net"], corr[:, :3], full), v["gt"])
+                per = per_class_errors(v["cls"], v["net"], refined, v["gt"])
                 record["val"]["per_class"] = per
                 for c, r in per.items():
                     log(f"val {c} ({r['examples']}): "
