@@ -52,9 +52,14 @@ box's front faces, such pixels put the object too far by up to half the box leng
 a *core* box (fractions of the box width and length, same height and centre) whose visible
 faces give the depth offsets, and the part of the 2D box its pixels come from (row range as
 fractions of the box height from the top, and the central fraction of the column span):
-Car the whole box and its lower half (as above); Pedestrian the torso and head (rows 0.1-0.55,
-central 60 %, a core 0.5 w x 0.3 l: a torso is about 0.25 m deep and 0.35 m wide in a box of
-about 0.84 x 0.66 m); Cyclist the rider's upper body and the wheel tops (rows 0.1-0.6, central
+Car the whole box and its lower half (as above); Pedestrian head, torso and legs down to the
+shins (rows 0-0.75, central 80 %, a core 0.5 w x 0.3 l: a torso is about 0.25 m deep and 0.35 m
+wide in a box of about 0.84 x 0.66 m; the feet rows are left out, they hold the shadow on the
+ground; the core's faces drop the background rays that miss the body's extent. Measured against
+the former torso-only rows 0.1-0.55, central 60 %: matched pedestrians with 3D IoU >= 0.5 rose
+from 0.17 to 0.24 (60 frames, seed 557) and 0.19 to 0.30 (80 frames, seed 777), stage-4 model;
+the torso alone is often one flat colour, the legs' and head's edges fix the disparity);
+Cyclist the rider's upper body and the wheel tops (rows 0.1-0.6, central
 60 %, core 0.5 w x 0.4 l). Classes not listed (Van, Truck, ...) use the car's.
 5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
    (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
@@ -105,7 +110,7 @@ class SurfaceModel:
 
 BOX_SURFACE = SurfaceModel()
 CLASS_SURFACES = {
-    "Pedestrian": SurfaceModel(core_w=0.5, core_l=0.3, rows=(0.1, 0.55), cols=0.6),
+    "Pedestrian": SurfaceModel(core_w=0.5, core_l=0.3, rows=(0.0, 0.75), cols=0.8),
     "Cyclist": SurfaceModel(core_w=0.5, core_l=0.4, rows=(0.1, 0.6), cols=0.6),
 }
 
