@@ -25,6 +25,9 @@
     max_input_pixels: 300000
     # Minimum centre-heatmap score of a published detection.
     score_threshold: 0.25
+    # Per-class score thresholds replacing score_threshold for those classes, as
+    # CLASS=SCORE,... (e.g. Pedestrian=0.15,Cyclist=0.15); empty = the model's own.
+    class_score_thresholds: ""
     # Only detections of this centre score or more hide others (occlusion screening, alignment
     # pixel mask and pixel budget), so a lower score_threshold only adds detections.
     occluder_min_score: 0.25

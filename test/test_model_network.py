@@ -88,6 +88,12 @@ def test_input_validation():
         ModelConfig(input_width=100)
     with pytest.raises(ConfigError, match="class_priors"):
         ModelConfig(class_names=("Spaceship",))
+    with pytest.raises(ConfigError, match="class_thresholds: 'Cyclist' is not one of"):
+        ModelConfig(class_names=("Car",), class_thresholds={"Cyclist": 0.1})
+    with pytest.raises(ConfigError, match="class_thresholds: 'Car' needs a score"):
+        ModelConfig(class_thresholds={"Car": 1.5})
+    cfg = ModelConfig(class_names=("Car", "Pedestrian"), class_thresholds={"Pedestrian": 0.15})
+    assert ModelConfig.from_dict(cfg.to_dict()).class_thresholds == {"Pedestrian": 0.15}
     with pytest.raises(ValueError, match="uint8"):
         images_to_tensor(np.zeros((64, 128, 3), np.float32))
 

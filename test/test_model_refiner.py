@@ -219,7 +219,7 @@ def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tm
     # trained on the model's classes; applied to no class it was not trained on
     assert ref.cfg.classes == tuple(det.class_names)
     det.set_options(dims_refiner=True)
-    det.refiner.cfg = dataclasses.replace(det.refiner.cfg, classes=("Pedestrian",))  # not the model's Car
+    det.refiner.cfg = dataclasses.replace(det.refiner.cfg, classes=("Tram",))  # none of the model's classes
     other = det.detect(s.left, s.right, s.camera)
     assert [o.dims.tolist() for o in other] == [o.dims.tolist() for o in off]
     assert [o.box_left.tolist() for o in other] == [o.box_left.tolist() for o in off]

@@ -91,6 +91,10 @@ def test_validation_rejects_with_a_reason():
     assert "one of" in validate("dense_alignment", "sometimes")
     assert "multiple of 32" in validate("input_width", 100)
     assert "device" in validate("device", "tpu")
+    assert validate("class_score_thresholds", "Pedestrian=0.15, Cyclist=0.2") is None
+    assert "expected CLASS=SCORE" in validate("class_score_thresholds", "Pedestrian")
+    assert "Cyclist='high': not a number" in validate("class_score_thresholds", "Cyclist=high")
+    assert "must be a score in 0..1" in validate("class_score_thresholds", "Car=2")
 
 
 def test_launch_file_compiles():

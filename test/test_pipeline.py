@@ -79,18 +79,20 @@ def test_resized_and_padded_inputs_agree_with_the_native_run(detector, frames):
     import cv2
 
     s = frames[1]
-    native = [o for o in detector.detect(s.left, s.right, s.camera) if o.score >= 0.4]
+    # cars: large enough to be refined at half size (far pedestrians at half size are a few pixels)
+    cars = lambda objs: [o for o in objs if o.cls == "Car"]  # noqa: E731
+    native = [o for o in cars(detector.detect(s.left, s.right, s.camera)) if o.score >= 0.4]
     assert native
     # Padded: the same image in a larger canvas (black right/bottom border), same camera matrices.
     # (The canvas is reduced to the 621x188 content size: 2.5% smaller than the native image.)
     H, W = s.left.shape[:2]
     pad = lambda img: np.pad(img, ((0, 10), (0, 30), (0, 0)))  # noqa: E731
     cam_pad = type(s.camera)(s.camera.P_left, s.camera.P_right, W + 30, H + 10)
-    padded = detector.detect(pad(s.left), pad(s.right), cam_pad)
+    padded = cars(detector.detect(pad(s.left), pad(s.right), cam_pad))
     # Resized: half size, camera scaled to match.
     half = lambda img: cv2.resize(img, (W // 2, H // 2), interpolation=cv2.INTER_AREA)  # noqa: E731
     cam_half = s.camera.scaled((W // 2) / W, (H // 2) / H, W // 2, H // 2)
-    resized = detector.detect(half(s.left), half(s.right), cam_half)
+    resized = cars(detector.detect(half(s.left), half(s.right), cam_half))
     for other, scale in ((padded, 1.0), (resized, 0.5)):
         assert other
         ov2 = iou_2d(np.array([o.box_left for o in native]), np.array([o.box_left / scale for o in other]))
@@ -236,3 +238,58 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     finally:
         detector.set_options(score_threshold=0.25)
     assert extra > 0  # the lower threshold did add detections
+
+
+# Frames of SEED (KITTI rig) that hold easy pedestrians and cyclists (listed in models/README.md):
+# 22 pedestrians and 10 cyclists, occlusion <= 1, truncation <= 0.3, >= 25 px tall.
+VRU_FRAMES = (1, 3, 4, 14, 16, 17, 21, 26, 31, 32, 33, 37)
+MIN_VRU_RECALL = 0.5
+
+
+def test_the_shipped_model_finds_pedestrians_and_cyclists(detector):
+    """Recall per class over easy pedestrians and cyclists: a detection of the same class with
+    2D IoU >= 0.5 whose ground-plane centre lies within max(1 m, 0.1 z) of the label's. At the
+    operating point Pedestrian=0.15,Cyclist=0.15 (``class_score_thresholds``; measured
+    models/README.md: 17/22 and 7/10; at the default 0.25, 15/22 and 5/10)."""
+    src = SynthStereoSource(seed=SEED, n_frames=max(VRU_FRAMES) + 1)
+    found = {"Pedestrian": [0, 0], "Cyclist": [0, 0]}
+    detector.set_options(class_score_thresholds="Pedestrian=0.15,Cyclist=0.15")
+    try:
+        runs = [(src[i], detector.detect(src[i].left, src[i].right, src[i].camera)) for i in VRU_FRAMES]
+    finally:
+        detector.set_options(class_score_thresholds="")
+    for s, objs in runs:
+        for lab in s.labels:
+            if lab.type not in found or lab.occluded > 1 or lab.truncated > 0.3 or lab.bbox[3] - lab.bbox[1] < 25:
+                continue
+            found[lab.type][1] += 1
+            same = [o for o in objs if o.cls == lab.type]
+            if not same:
+                continue
+            ov = iou_2d(np.array([lab.bbox]), np.array([o.box_left for o in same]))[0]
+            gx, gz = lab.location[0], lab.location[2]
+            near = [np.hypot(o.location[0] - gx, o.location[2] - gz) <= max(1.0, 0.1 * gz) for o in same]
+            found[lab.type][0] += int(np.any((ov >= 0.5) & np.array(near)))
+    assert found["Pedestrian"][1] >= 15 and found["Cyclist"][1] >= 6, found
+    for cls, (hit, n) in found.items():
+        assert hit / n >= MIN_VRU_RECALL, (cls, found)
+
+
+def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames):
+    """``class_score_thresholds`` replaces ``score_threshold`` for the classes it names: cars
+    held to 0.6 keep exactly the cars of the default run that score 0.6 or more (the text form
+    a ROS parameter carries), and "" restores the model's own thresholds."""
+    s = frames[1]
+    base = detector.detect(s.left, s.right, s.camera)
+    try:
+        detector.set_options(class_score_thresholds="Car=0.6")
+        strict = detector.detect(s.left, s.right, s.camera)
+        assert detector.options["class_score_thresholds"] == {"Car": 0.6}
+    finally:
+        detector.set_options(class_score_thresholds="")
+    assert detector.options["class_score_thresholds"] == dict(detector.cfg.class_thresholds)
+    want = sorted((o.cls, o.score) for o in base if o.cls != "Car" or o.score >= 0.6)
+    assert sorted((o.cls, o.score) for o in strict) == want
+    assert 0 < sum(o.cls == "Car" for o in strict) < sum(o.cls == "Car" for o in base)
+    with pytest.raises(ValueError, match="CLASS=SCORE"):
+        detector.set_options(class_score_thresholds="Car")

@@ -56,6 +56,8 @@ class ModelConfig:
       depth head is regressed instead).
     - ``class_priors``: class name -> (L, W, H) metres.
     - ``center_threshold`` / ``vertex_threshold``: decode score thresholds (0.25 / 0.1).
+    - ``class_thresholds``: class name -> centre threshold replacing ``center_threshold`` for
+      that class (a model whose pedestrian scores run lower than its cars' ships its own).
     - ``max_objects``: top-K of the centre heatmap at decode and the target capacity.
     - ``disparity_baseline_m``: None (the paper) or a reference baseline b_ref in metres: the
       L-R distance head then regresses the disparity a rig of baseline b_ref would see
@@ -78,6 +80,7 @@ class ModelConfig:
     keypoints: str = "four"
     class_priors: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     center_threshold: float = 0.25
+    class_thresholds: dict[str, float] = field(default_factory=dict)
     vertex_threshold: float = 0.1
     max_objects: int = 64
     disparity_baseline_m: float | None = None
@@ -108,6 +111,13 @@ class ModelConfig:
             if len(priors[name]) != 3 or min(priors[name]) <= 0:
                 raise ConfigError(f"class_priors: {name!r} needs three positive sizes, got {priors[name]}")
         self.class_priors = {n: priors[n] for n in self.class_names}
+        thr = {str(k): float(v) for k, v in dict(self.class_thresholds).items()}
+        for name, v in thr.items():
+            if name not in self.class_names:
+                raise ConfigError(f"class_thresholds: {name!r} is not one of the classes {self.class_names}")
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"class_thresholds: {name!r} needs a score in 0..1, got {v}")
+        self.class_thresholds = thr
         if self.disparity_baseline_m is not None:
             self.disparity_baseline_m = float(self.disparity_baseline_m)
             if not self.disparity_baseline_m > 0:
@@ -176,6 +186,7 @@ class ModelConfig:
         d = asdict(self)
         d["class_names"] = list(self.class_names)
         d["class_priors"] = {k: list(v) for k, v in self.class_priors.items()}
+        d["class_thresholds"] = dict(self.class_thresholds)
         return d
 
     @classmethod

@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-dims-refiner", action="store_true",
                    help="do not apply the checkpoint's dimension refiner (the one-stage network's dims)")
     p.add_argument("--score-threshold", type=float, default=None)
+    p.add_argument("--class-score-thresholds", default=None, metavar="CLASS=S,...",
+                   help="per-class score thresholds replacing --score-threshold for those classes "
+                        "(default: the model's own; '' = none)")
     p.add_argument("--occluder-min-score", type=float, default=None, metavar="S",
                    help="only detections of this score or more hide others (default: the model's centre threshold)")
     p.add_argument("--align-window-fraction", type=float, default=None, metavar="F",
@@ -78,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
-    for k in ("score_threshold", "occluder_min_score", "align_window_fraction", "align_window_min_m",
-              "solve_max_residual_px", "max_input_pixels"):
+    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "align_window_fraction",
+              "align_window_min_m", "solve_max_residual_px", "max_input_pixels"):
         if getattr(args, k) is not None:
             opts[k] = getattr(args, k)
     if args.track:

@@ -80,6 +80,35 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 SOLVE_MAX_RESIDUAL_PX = 20.0
 
 
+def parse_class_scores(value) -> dict[str, float]:
+    """Per-class score thresholds from a mapping or the text ``"Pedestrian=0.15,Cyclist=0.2"``
+    (the form a ROS string parameter and a command line carry; empty = none). Raises
+    ValueError naming the bad entry."""
+    if isinstance(value, dict):
+        items = list(value.items())
+    elif isinstance(value, str):
+        items = []
+        for part in (p.strip() for p in value.split(",")):
+            if not part:
+                continue
+            name, eq, num = part.partition("=")
+            if not eq or not name.strip():
+                raise ValueError(f"class score threshold {part!r}: expected CLASS=SCORE")
+            items.append((name.strip(), num.strip()))
+    else:
+        raise ValueError(f"class score thresholds: expected CLASS=SCORE,... or a mapping, got {value!r}")
+    out = {}
+    for name, v in items:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"class score threshold {name}={v!r}: not a number") from None
+        if isinstance(v, bool) or not 0.0 <= f <= 1.0:
+            raise ValueError(f"class score threshold {name}={v!r}: must be a score in 0..1")
+        out[str(name)] = f
+    return out
+
+
 @dataclasses.dataclass
 class Preprocessed:
     """Network-input images (H_in x W_in x 3 uint8) and the scales (sx, sy) that map camera
@@ -145,7 +174,10 @@ class StereoDetector:
     the occlusion screening, mask farther objects' alignment pixels and share the alignment's
     pixel budget; default the checkpoint's centre threshold, so that a lower
     ``score_threshold`` only adds detections and leaves the confident ones as they were),
-    ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's.
+    ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's, ``class_score_thresholds``
+    (name -> score, or the text ``"Pedestrian=0.15,Cyclist=0.2"``; default the checkpoint's
+    ``class_thresholds``): per class, the centre score a detection needs instead of
+    ``score_threshold`` (names the model lacks have no effect; ``""`` = the checkpoint's).
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -183,6 +215,7 @@ class StereoDetector:
             "max_input_pixels": DEFAULT_MAX_INPUT_PIXELS,
             # only detections this confident hide others (screening, alignment mask and budget)
             "occluder_min_score": cfg.center_threshold,
+            "class_score_thresholds": dict(cfg.class_thresholds),
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -200,6 +233,8 @@ class StereoDetector:
                 continue
             if k not in self.options:
                 raise ValueError(f"unknown detector option {k!r} (options: {', '.join(self.options)})")
+            if k == "class_score_thresholds":
+                v = parse_class_scores(v) if v != "" else dict(self.cfg.class_thresholds)
             if k == "max_input_pixels" and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
             if k in ("score_threshold", "occluder_min_score") and (isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
@@ -307,9 +342,15 @@ class StereoDetector:
         at each rig's baseline (``ModelConfig.disparity_baseline_m``)."""
         from sc_ros.model.decode import decode
 
-        return decode(out, self.cfg, center_threshold=float(self.options["score_threshold"]),
+        # decoded at the lowest threshold in use, then each class held to its own
+        base = float(self.options["score_threshold"])
+        per_class = np.array([self.options["class_score_thresholds"].get(n, base) for n in self.cfg.class_names])
+        dets = decode(out, self.cfg, center_threshold=float(per_class.min()),
                       vertex_threshold=float(self.options["keypoint_threshold"]),
                       k=int(self.options["max_detections"]), baseline_m=baselines)
+        if np.all(per_class == base):
+            return dets
+        return [d.select(d.scores >= per_class[d.class_ids]) for d in dets]
 
     def _tensor(self, images):
         from sc_ros.model.network import images_to_tensor

@@ -10,7 +10,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from sc_ros.model.engines import BACKENDS, PRECISIONS
-from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES, SOLVE_MAX_RESIDUAL_PX
+from sc_ros.pipeline.detector import (
+    ALIGN_MODES,
+    KEYPOINT_STRATEGIES,
+    ORIENTATION_MODES,
+    SOLVE_MAX_RESIDUAL_PX,
+    parse_class_scores,
+)
 from sc_ros.pipeline.tracking import tracking_params
 
 INPUT_RELIABILITY = ("auto", "best_effort", "reliable")
@@ -43,6 +49,8 @@ PARAMS: tuple[Param, ...] = (
     Param("max_input_pixels", 300000, "Pixel budget of the camera-normalised network input; larger images are "
           "scaled further (logged once, reported in diagnostics). 0 = no budget.", range=(0, 16777216)),
     Param("score_threshold", 0.25, "Minimum centre-heatmap score of a published detection.", range=(0.0, 1.0)),
+    Param("class_score_thresholds", "", "Per-class score thresholds replacing score_threshold for those classes, "
+          "as CLASS=SCORE,... (e.g. Pedestrian=0.15,Cyclist=0.15); empty = the model's own (models/README.md)."),
     Param("occluder_min_score", 0.25, "Only detections of this centre score or more hide others (occlusion "
           "screening, alignment pixel mask and pixel budget), so a lower score_threshold only adds detections.",
           range=(0.0, 1.0)),
@@ -110,6 +118,13 @@ def validate(name: str, value: Any) -> str | None:
         return f"{name} must be in [{p.range[0]}, {p.range[1]}], got {value}"
     if name == "class_names" and (not value or any(not isinstance(v, str) or not v for v in value)):
         return "class_names must be a non-empty list of class names"
+    if name == "class_score_thresholds":
+        if not isinstance(value, str):
+            return f"class_score_thresholds must be a string CLASS=SCORE,..., got {value!r}"
+        try:
+            parse_class_scores(value)
+        except ValueError as e:
+            return f"class_score_thresholds: {e}"
     if name in ("input_width", "input_height") and value % 32:
         return f"{name} must be a multiple of 32 (or 0), got {value}"
     if name == "device" and not (value == "cpu" or value == "cuda" or
@@ -122,6 +137,7 @@ def validate(name: str, value: Any) -> str | None:
 DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 
 # Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "occluder_min_score", "keypoint_threshold", "max_detections",
-                    "dense_alignment", "max_input_pixels", "keypoint_strategy", "orientation", "dims_refiner",
-                    "align_window_fraction", "align_window_min_m", "align_search_step_px", "solve_max_residual_px")
+DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "keypoint_threshold",
+                    "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy", "orientation",
+                    "dims_refiner", "align_window_fraction", "align_window_min_m", "align_search_step_px",
+                    "solve_max_residual_px")
