@@ -1,6 +1,6 @@
 #!/bin/bash
 # Score a three-class training checkpoint on the tuning set (40 frames of seed 555, KITTI rig):
-# release it (int8), graft the shipped Car refiner (applied to Car only), sc-ros detect, sc-ros eval.
+# release it (int8), graft the shipped model's refiners (Car; Pedestrian and Cyclist), sc-ros detect, sc-ros eval.
 #   models/stage_eval.sh CHECKPOINT OUT_DIR      e.g. models/stage_eval.sh /work/runs/r18_rigs3_s3/last.pt out/s3
 # REFINER=FILE grafts FILE's refiner instead, with the classes it was trained on (sc-ros train-refiner);
 # TUNE=DIR scores another KITTI-layout folder (its ImageSets/val.txt), THRESHOLD=T sets the score threshold.
@@ -14,9 +14,7 @@ from sc_ros.model.checkpoint import save_release, write_checkpoint
 rel = save_release(sys.argv[1], f"{sys.argv[2]}/release.pt")
 ck = torch.load(rel, weights_only=False)
 src = sys.argv[3] or "models/stereo_centernet_r18_synth.pt"
-ck["dims_refiner"] = dict(torch.load(src, weights_only=False)["dims_refiner"])
-if not sys.argv[3]:  # the shipped refiner was trained on cars only
-    ck["dims_refiner"]["config"] = dict(ck["dims_refiner"]["config"], classes=["Car"])
+ck["dims_refiner"] = torch.load(src, weights_only=False)["dims_refiner"]  # one entry or one per class group
 write_checkpoint(f"{sys.argv[2]}/with_refiner.pt", ck)
 PY
 [ -d "$TUNE" ] || "$SC" synth --out "$TUNE" --frames 40 --seed 555 --val-fraction 1.0

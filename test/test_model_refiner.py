@@ -257,3 +257,34 @@ def test_refiner_errors_are_reported_per_class():
     np.testing.assert_allclose(per["Car"]["median_abs_error_m"]["h"], [0.2, 0.05])
     np.testing.assert_allclose(per["Pedestrian"]["median_abs_error_m"]["w"], [0.3, 0.1])
     np.testing.assert_allclose(per["Pedestrian"]["median_abs_error_m"]["l"], [0.0, 0.0], atol=1e-12)
+
+
+def test_a_checkpoint_carries_one_refiner_per_group_of_classes(tmp_path):
+    """The shipped model holds two refiners (cars; pedestrians and cyclists): each refines only
+    its own classes' detections, and a checkpoint whose refiners share a class is refused."""
+    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.model.checkpoint import CheckpointError, load_model, write_checkpoint
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
+
+    meta = load_model(default_model_path())[1]
+    assert [r.cfg.classes for r in meta["dims_refiners"]] == [("Car",), ("Pedestrian", "Cyclist")]
+    s = SynthStereoSource(seed=31337, n_frames=2)[1]  # cars, pedestrians and cyclists
+    det = StereoDetector(default_model_path(), precision="fp32", dense_alignment="none")
+    on = det.detect(s.left, s.right, s.camera)
+    det.set_options(dims_refiner=False)
+    off = det.detect(s.left, s.right, s.camera)
+    det.set_options(dims_refiner=True)
+    det.refiners[1].cfg = dataclasses.replace(det.refiners[1].cfg, classes=("Tram",))
+    cars_only = det.detect(s.left, s.right, s.camera)
+    assert len(on) == len(off) == len(cars_only) and {o.cls for o in on} >= {"Car", "Pedestrian"}
+    for a, b, c in zip(on, off, cars_only):
+        if a.cls == "Car":   # the car refiner ran in both
+            assert np.allclose(c.dims, a.dims) and not np.allclose(c.dims, b.dims)
+        else:                # the second refiner did not run
+            assert c.dims.tolist() == b.dims.tolist() and c.box_left.tolist() == b.box_left.tolist()
+    assert any(not np.allclose(a.dims, b.dims) for a, b in zip(on, off) if a.cls != "Car")
+    ck = torch.load(default_model_path(), weights_only=False)
+    ck["dims_refiner"][1]["config"] = dict(ck["dims_refiner"][1]["config"], classes=["Car", "Cyclist"])
+    bad = write_checkpoint(tmp_path / "bad.pt", ck)
+    with pytest.raises(CheckpointError, match=r"dims_refiner\[1\]: class 'Car' already has refiner \[0\]"):
+        load_model(bad)

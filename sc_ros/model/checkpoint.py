@@ -14,7 +14,9 @@ Layout (``torch.save`` of a plain dict, format ``FORMAT``):
   of the source tree (plus "-dirty" when it had local changes), or "unknown"
 - ``dims_refiner`` (optional, added by ``sc-ros train-refiner``): ``config``
   (:class:`~sc_ros.model.refiner.RefinerConfig` dict), ``state`` (its float32 state dict) and
-  ``trained`` (how it was trained and what it measured)
+  ``trained`` (how it was trained and what it measured); or a list of such entries on
+  disjoint classes (``RefinerConfig.classes``), each applied to its own classes (the shipped
+  model: the Car refiner trained on the KITTI camera for cars, a three-class one for the rest)
 
 Release checkpoints (``save_release``, what ``models/`` ships) hold ``model_int8`` instead of
 ``model``: every conv/linear weight with at least ``min_numel`` elements stored as int8 with
@@ -182,7 +184,8 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     Returns ``(model, meta)`` with meta keys: ``config`` (:class:`ModelConfig`),
     ``class_names``, ``class_priors`` (name -> (L, W, H)), ``center_threshold``,
     ``vertex_threshold``, ``step``, ``epoch``, ``train_config``, ``revision``,
-    ``dims_refiner`` (the :class:`~sc_ros.model.refiner.DimsRefiner` in eval mode, or None).
+    ``dims_refiner`` (the :class:`~sc_ros.model.refiner.DimsRefiner` in eval mode, or None),
+    ``dims_refiners`` (all of them, a list: a checkpoint may carry one per group of classes).
     """
     ckpt = read_checkpoint(path)
     try:
@@ -192,17 +195,7 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
     model = StereoCenterNet(cfg)
     load_state_strict(model, ckpt["model"], where=str(path))
     model.to(device).eval()
-    refiner = None
-    if ckpt.get("dims_refiner"):
-        from .refiner import DimsRefiner, RefinerConfig
-
-        r = ckpt["dims_refiner"]
-        try:
-            refiner = DimsRefiner(RefinerConfig.from_dict(dict(r["config"])))
-        except (KeyError, TypeError, ValueError) as e:
-            raise CheckpointError(f"{path}: dims_refiner: {e}") from e
-        load_state_strict(refiner, r["state"], where=f"{path}: dims_refiner")
-        refiner.eval()
+    refiners = _load_refiners(ckpt.get("dims_refiner"), path)
     meta = {
         "config": cfg,
         "class_names": cfg.class_names,
@@ -213,9 +206,33 @@ def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> t
         "epoch": ckpt.get("epoch", 0),
         "train_config": ckpt.get("train_config", {}),
         "revision": ckpt.get("revision", "unknown"),
-        "dims_refiner": refiner,
+        "dims_refiner": refiners[0] if refiners else None,
+        "dims_refiners": refiners,
     }
     return model, meta
+
+
+def _load_refiners(entry, path) -> list:
+    """The checkpoint's refiners (``dims_refiner``: one entry or a list), eval mode; their
+    classes must not overlap (each detection gets at most one)."""
+    if not entry:
+        return []
+    from .refiner import DimsRefiner, RefinerConfig
+
+    out, seen = [], {}
+    for i, r in enumerate(entry if isinstance(entry, (list, tuple)) else [entry]):
+        where = f"{path}: dims_refiner" + (f"[{i}]" if isinstance(entry, (list, tuple)) else "")
+        try:
+            refiner = DimsRefiner(RefinerConfig.from_dict(dict(r["config"])))
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{where}: {e}") from e
+        for c in refiner.cfg.classes:
+            if c in seen:
+                raise CheckpointError(f"{where}: class {c!r} already has refiner [{seen[c]}]")
+            seen[c] = i
+        load_state_strict(refiner, r["state"], where=where)
+        out.append(refiner.eval())
+    return out
 
 
 def pack_int8_state(state: dict, min_numel: int = 4096) -> dict:

@@ -238,11 +238,13 @@ class Predictor:
             self._engines[(h, w)] = runner
         return runner
 
-    def refiner_runner(self, refiner: torch.nn.Module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    def refiner_runner(self, refiner: torch.nn.Module,
+                       part: str = "refiner") -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         """``run(crops, scalars) -> outputs`` for the second-stage refiner on this predictor's backend
         (float crops (N, 6, H, W) in [-1, 1], scalars (N, S); float32 (N, n_out) on the CPU for an
-        engine, on the plan's device for torch). An engine conversion failure falls back to torch
-        with one log line."""
+        engine, on the plan's device for torch). ``part`` names its conversion in the cache (one
+        name per refiner of a checkpoint). An engine conversion failure falls back to torch with
+        one log line."""
         if self.backend != "torch":
             try:
                 from sc_ros.data.crops import CROP_H, CROP_W, N_SCALARS
@@ -251,7 +253,7 @@ class Predictor:
                 # the refiner is small: an int8 network keeps it in f32 (no calibration crops needed)
                 prec = "f32" if self.engine_precision == "int8" else self.engine_precision
                 runner = self._build(lambda: fold_batchnorm(refiner.cpu()).float(), example, ("crops", "scalars"),
-                                     ("out",), self._key("refiner", CROP_W, CROP_H, prec), prec)
+                                     ("out",), self._key(part, CROP_W, CROP_H, prec), prec)
 
                 def run_engine(crops: torch.Tensor, scalars: torch.Tensor) -> torch.Tensor:
                     feeds = {"crops": np.ascontiguousarray(crops.float().cpu().numpy()),

@@ -204,9 +204,12 @@ class StereoDetector:
         # backend, precision and the conversion cache: the Predictor's business (sc_ros.model.engines)
         self.predictor = Predictor(model, cfg, precision=precision, device=device, backend=backend,
                                    checkpoint=checkpoint, log=log)
-        self.refiner = meta.get("dims_refiner")
-        # the refiner runs like the network: same backend, device and precision
-        self._refiner_run = self.predictor.refiner_runner(self.refiner) if self.refiner is not None else None
+        # one refiner per group of classes (RefinerConfig.classes, disjoint); each runs like the
+        # network: same backend, device and precision
+        self.refiners = list(meta.get("dims_refiners") or [])
+        self.refiner = self.refiners[0] if self.refiners else None
+        self._refiner_runs = [self.predictor.refiner_runner(r, "refiner" if i == 0 else f"refiner{i}")
+                              for i, r in enumerate(self.refiners)]
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_window_fraction": 0.15,
@@ -365,17 +368,18 @@ class StereoDetector:
         W = cam.width
         bl, br = _camera_boxes(d, s, cam)
         dims = d.dims
-        if self.refiner is not None and self.options["dims_refiner"]:
+        if self.refiners and self.options["dims_refiner"]:
             from sc_ros.model.refiner import refine
 
-            # only the classes the refiner was trained on (RefinerConfig.classes)
+            # each refiner on the classes it was trained on (RefinerConfig.classes)
             names = self.cfg.class_names
-            on = np.array([names[int(c)] in self.refiner.cfg.classes for c in d.class_ids], bool)
-            if on.any():
-                dims, bl, br = np.array(dims, np.float64), bl.copy(), br.copy()
-                dims[on], bl[on], br[on] = refine(self.refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on],
-                                                  br[on], d.alpha[on], d.dims[on], run=self._refiner_run)
-                bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
+            dims, bl0, br0 = np.array(dims, np.float64), bl.copy(), br.copy()
+            for refiner, run in zip(self.refiners, self._refiner_runs):
+                on = np.array([names[int(c)] in refiner.cfg.classes for c in d.class_ids], bool)
+                if on.any():
+                    dims[on], bl[on], br[on] = refine(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl0[on],
+                                                      br0[on], d.alpha[on], d.dims[on], run=run)
+            bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
         thr = float(self.options["keypoint_threshold"])
