@@ -207,7 +207,6 @@ class StereoDetector:
         # one refiner per group of classes (RefinerConfig.classes, disjoint); each runs like the
         # network: same backend, device and precision
         self.refiners = list(meta.get("dims_refiners") or [])
-        self.refiner = self.refiners[0] if self.refiners else None
         self._refiner_runs = [self.predictor.refiner_runner(r, "refiner" if i == 0 else f"refiner{i}")
                               for i, r in enumerate(self.refiners)]
         self.options = {
@@ -222,6 +221,11 @@ class StereoDetector:
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
+
+    @property
+    def refiner(self):
+        """The checkpoint's first refiner (the only one of most checkpoints), or None."""
+        return self.refiners[0] if self.refiners else None
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -371,14 +375,15 @@ class StereoDetector:
         if self.refiners and self.options["dims_refiner"]:
             from sc_ros.model.refiner import refine
 
-            # each refiner on the classes it was trained on (RefinerConfig.classes)
+            # each refiner on the classes it was trained on (RefinerConfig.classes; disjoint, checked
+            # at load, so no detection is refined twice)
             names = self.cfg.class_names
-            dims, bl0, br0 = np.array(dims, np.float64), bl.copy(), br.copy()
+            dims = np.array(dims, np.float64)
             for refiner, run in zip(self.refiners, self._refiner_runs):
                 on = np.array([names[int(c)] in refiner.cfg.classes for c in d.class_ids], bool)
                 if on.any():
-                    dims[on], bl[on], br[on] = refine(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl0[on],
-                                                      br0[on], d.alpha[on], d.dims[on], run=run)
+                    dims[on], bl[on], br[on] = refine(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on],
+                                                      br[on], d.alpha[on], d.dims[on], run=run)
             bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
