@@ -87,6 +87,10 @@
     odom_topic: ''
     # Axes of the odometry child frame: body (x fwd, z up) or optical. (read-only)
     odom_child_axes: body
+    # Classes tracked as one kind of object (one track, the likelier class published): groups separated by ',', classes by '+'; empty: every class on its own.
+    track_class_groups: Pedestrian+Cyclist
+    # Detections of one class group whose left boxes overlap by this 2D IoU are one object (the highest-scored kept for tracking; 0 = off).
+    track_same_object_iou: 0.7
     # Matched frames before a Car track is confirmed and published (birth).
     track_car_min_hits: 2
     # Missed frames a confirmed Car track survives (death at the next).

@@ -95,6 +95,9 @@ def test_validation_rejects_with_a_reason():
     assert "expected CLASS=SCORE" in validate("class_score_thresholds", "Pedestrian")
     assert "Cyclist='high': not a number" in validate("class_score_thresholds", "Cyclist=high")
     assert "must be a score in 0..1" in validate("class_score_thresholds", "Car=2")
+    assert validate("track_class_groups", "Pedestrian+Cyclist") is None and validate("track_class_groups", "") is None
+    assert "'Pedestrian+': empty class name" in validate("track_class_groups", "Pedestrian+")
+    assert "Cyclist in more than one place" in validate("track_class_groups", "Pedestrian+Cyclist,Cyclist+Car")
 
 
 def test_launch_file_compiles():

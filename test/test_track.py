@@ -393,3 +393,44 @@ def test_scipy_optimize_is_loaded_on_first_use_or_by_the_preload():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True"
+
+
+def person(x, z, cls, score, f=721.5, cx=609.6, cy=172.9, y=1.65):
+    """A pedestrian or cyclist with the left-image box of a 0.7 m x 1.75 m figure (KITTI's intrinsics)."""
+    o = car(x, z, cls=cls, score=score, y=y)
+    o.dims = np.array([1.75, 0.66, 0.84 if cls == "Pedestrian" else 1.76])
+    o.box_left = np.array([cx + f * (x - 0.35) / z, cy + f * (y - 1.75) / z, cx + f * (x + 0.35) / z, cy + f * y / z])
+    return o
+
+
+def test_a_person_called_pedestrian_and_cyclist_in_turn_is_one_track_of_the_likelier_class():
+    # The detector reports one walker twice (same box) each frame, the higher score alternating
+    # between the classes; the pedestrian scores more over all (6.3 against 6.0). A cyclist 4 m to
+    # the side is another object (no box overlap) and keeps its own track.
+    frames = []
+    for k in range(12):
+        ped, cyc = (0.6, 0.5) if k % 2 == 0 else (0.45, 0.5)
+        z = 15.0 + 0.1 * k
+        frames.append([person(0.0, z, "Pedestrian", ped), person(0.0, z, "Cyclist", cyc),
+                       person(4.0, 12.0 - 0.4 * k, "Cyclist", 0.7)])
+    tr = Tracker()
+    outs = [tr.update(f, 0.1 * k) for k, f in enumerate(frames)]
+    walker = [[t for t in out if abs(t.location[0]) < 1.0] for out in outs]
+    assert all(len(w) == 1 for w in walker[2:])                          # one track, never two
+    assert len({w[0].track_id for w in walker[2:]}) == 1                 # one id
+    assert {w[0].cls for w in walker[2:]} == {"Pedestrian"}
+    rider = [[t for t in out if t.location[0] > 2.0] for out in outs]
+    assert all(len(r) == 1 and r[0].cls == "Cyclist" for r in rider[2:])
+    assert len({r[0].track_id for r in rider[2:]}) == 1
+    # Without class groups each class keeps a track of its own: two published tracks of one walker.
+    tr = Tracker(TrackerConfig(class_groups=()))
+    out = [tr.update(f, 0.1 * k) for k, f in enumerate(frames)][-1]
+    assert sorted(t.cls for t in out if abs(t.location[0]) < 1.0) == ["Cyclist", "Pedestrian"]
+
+
+def test_class_score_sum_decides_the_published_class():
+    tr = Tracker()
+    for k in range(6):                          # the cyclist score wins every frame but the first
+        out = tr.update([person(0.0, 10.0, "Pedestrian", 0.9 if k == 0 else 0.3),
+                         person(0.0, 10.0, "Cyclist", 0.2 if k == 0 else 0.5)], 0.1 * k)
+    assert len(out) == 1 and out[0].cls == "Cyclist"        # sums: Cyclist 2.7, Pedestrian 2.4

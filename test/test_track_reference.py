@@ -22,15 +22,16 @@ FOCAL, CX, CY = 720.0, 620.0, 190.0            # pinhole of the left boxes, px
 
 
 def _configs() -> dict[str, TrackerConfig]:
-    """The default configuration, and one with every optional stage switched for some class."""
-    b = TrackerConfig(min_score=0.3)
+    """The default configuration without class groups (as recorded before they existed), one with
+    every optional stage switched for some class, and the default one (Pedestrian + Cyclist grouped)."""
+    b = TrackerConfig(min_score=0.3, class_groups=())
     for cls, name, value in [("Pedestrian", "gate_sigma", 0.0), ("Cyclist", "still_sigma", 0.0),
                              ("Cyclist", "recover_iou", 0.0), ("Car", "tentative_max_misses", 1),
                              ("Van", "merge_iou", 0.0), ("Pedestrian", "contested_iou", 0.0),
                              ("Cyclist", "outlier_iou", 0.0), ("Car", "flip_vote_decay", 0.0),
                              ("Car", "min_hits", 3)]:
         b.set(cls, name, value)
-    return {"default": TrackerConfig(), "switched": b}
+    return {"default": TrackerConfig(class_groups=()), "switched": b, "grouped": TrackerConfig()}
 
 
 def _box(cls: str, x: float, y: float, z: float) -> np.ndarray:

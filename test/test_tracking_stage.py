@@ -50,3 +50,20 @@ def test_tracker_parameters_have_ranges_and_defaults():
         assert "must be in" in validate(p.name, 1000.0)
     assert BY_NAME["tracking"].default is True and BY_NAME["odom_topic"].read_only
     assert "one of" in validate("odom_child_axes", "sideways")
+
+
+def test_a_person_reported_in_two_classes_gets_one_id_and_groups_are_parameters():
+    def person(cls, score):
+        return Object3D(cls=cls, score=score, dims=(1.75, 0.66, 0.84), location=(0.0, 1.65, 12.0),
+                        box_left=(588.0, 68.0, 630.0, 172.0))
+    st = TrackingStage()
+    for k in range(3):
+        frame = [person("Pedestrian", 0.6), person("Cyclist", 0.4)]
+        ids, _, tracks = st.step(frame, k * 100_000_000)
+    assert ids[0] and ids[1] == ""            # the duplicate was merged into the pedestrian's track
+    assert [t.cls for t in tracks] == ["Pedestrian"]
+    st = TrackingStage(tracker_config_from_params({"track_class_groups": "", "track_same_object_iou": 0.7}))
+    for k in range(3):
+        ids, _, tracks = st.step([person("Pedestrian", 0.6), person("Cyclist", 0.4)], k * 100_000_000)
+    assert all(ids) and sorted(t.cls for t in tracks) == ["Cyclist", "Pedestrian"]
+    assert "track_class_groups" in BY_NAME and validate("track_same_object_iou", 0.7) is None

@@ -18,6 +18,7 @@ from sc_ros.pipeline.detector import (
     parse_class_scores,
 )
 from sc_ros.pipeline.tracking import tracking_params
+from sc_ros.track import parse_class_groups
 
 INPUT_RELIABILITY = ("auto", "best_effort", "reliable")
 IMAGE_TRANSPORTS = ("raw", "compressed")
@@ -125,6 +126,13 @@ def validate(name: str, value: Any) -> str | None:
             parse_class_scores(value)
         except ValueError as e:
             return f"class_score_thresholds: {e}"
+    if name == "track_class_groups":
+        if not isinstance(value, str):
+            return f"track_class_groups must be a string CLASS+CLASS,..., got {value!r}"
+        try:
+            parse_class_groups(value)
+        except (ValueError, TypeError) as e:
+            return f"track_class_groups: {e}"
     if name in ("input_width", "input_height") and value % 32:
         return f"{name} must be a multiple of 32 (or 0), got {value}"
     if name == "device" and not (value == "cpu" or value == "cuda" or

@@ -8,8 +8,8 @@ stamp, at most ``max_pose_age_s`` old; a pose stamp earlier than the previous on
 restarted) clears the pose history, and an image stamp earlier than the previous frame's resets
 the tracks (``Tracker``).
 
-The tracker's thresholds are node parameters ``track_<class>_<name>`` (``tracking_params``),
-live through ``set_config``.
+The tracker's thresholds are node parameters ``track_<class>_<name>``, ``track_class_groups`` and
+``track_same_object_iou`` (``tracking_params``), live through ``set_config``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sc_ros.track import DEFAULT_CLASS_PARAMS, TRACKED_CLASSES, Track, Tracker, TrackerConfig
+from sc_ros.track import (
+    DEFAULT_CLASS_PARAMS,
+    TRACKED_CLASSES,
+    Track,
+    Tracker,
+    TrackerConfig,
+    format_class_groups,
+    parse_class_groups,
+)
 
 
 @dataclass(frozen=True)
@@ -68,7 +76,13 @@ def tracking_params(param_type):
             param_type("odom_topic", "", "nav_msgs/Odometry of the rig (child frame: a body frame at the left camera);"
                        " empty: track in the camera frame.", read_only=True),
             param_type("odom_child_axes", "body", "Axes of the odometry child frame: body (x fwd, z up) or optical.",
-                       read_only=True, choices=("body", "optical"))]
+                       read_only=True, choices=("body", "optical")),
+            param_type("track_class_groups", format_class_groups(TrackerConfig().class_groups),
+                       "Classes tracked as one kind of object (one track, the likelier class published): groups "
+                       "separated by ',', classes by '+'; empty: every class on its own."),
+            param_type("track_same_object_iou", TrackerConfig().same_object_iou,
+                       "Detections of one class group whose left boxes overlap by this 2D IoU are one object "
+                       "(the highest-scored kept for tracking; 0 = off).", range=(0.0, 1.0))]
     for cls in TRACKED_CLASSES:
         for spec in TRACK_PARAM_SPECS:
             default = getattr(DEFAULT_CLASS_PARAMS[cls], spec.field)
@@ -80,8 +94,13 @@ def tracking_params(param_type):
 
 
 def tracker_config_from_params(p: dict) -> TrackerConfig:
-    """A TrackerConfig with the ``track_<class>_<name>`` values of ``p`` (missing ones: defaults)."""
+    """A TrackerConfig with the ``track_<class>_<name>``, ``track_class_groups`` and
+    ``track_same_object_iou`` values of ``p`` (missing ones: defaults)."""
     cfg = TrackerConfig()
+    if "track_class_groups" in p:
+        cfg.class_groups = parse_class_groups(p["track_class_groups"])
+    if "track_same_object_iou" in p:
+        cfg.same_object_iou = float(p["track_same_object_iou"])
     for cls in TRACKED_CLASSES:
         for spec in TRACK_PARAM_SPECS:
             name = track_param_name(cls, spec.field)

@@ -23,7 +23,14 @@ import numpy as np
 from sc_ros.data.kitti_label import KittiLabel
 from sc_ros.data.kitti_tracking import format_tracking_line, read_poses, read_track_file, rows_by_frame, write_text_file
 from sc_ros.geometry.box3d import ry_to_alpha
-from sc_ros.track.tracker import CLASS_PARAM_NAMES, Track, Tracker, TrackerConfig
+from sc_ros.track.tracker import (
+    CLASS_PARAM_NAMES,
+    Track,
+    Tracker,
+    TrackerConfig,
+    format_class_groups,
+    parse_class_groups,
+)
 
 
 def track_label(t: Track) -> KittiLabel:
@@ -80,6 +87,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-odometry", action="store_true", help="ignore the ego poses (track in the camera frame)")
     p.add_argument("--set", action="append", default=[], metavar="CLASS.name=value",
                    help="tracker threshold, e.g. Car.gate_m=3 or min_hits=3 (all classes); repeatable")
+    p.add_argument("--class-groups", default=None, metavar="A+B,...",
+                   help="classes tracked as one kind of object (default: the tracker's, "
+                        f"{format_class_groups(TrackerConfig().class_groups)!r}; '' = none)")
+    p.add_argument("--same-object-iou", type=float, default=None, metavar="IOU",
+                   help="2D IoU at which detections of one group are one object "
+                        f"(default {TrackerConfig().same_object_iou})")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,6 +101,10 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = parse_overrides(args.set, TrackerConfig())
+        if args.class_groups is not None:
+            cfg.class_groups = parse_class_groups(args.class_groups)
+        if args.same_object_iou is not None:
+            cfg.same_object_iou = args.same_object_iou
         root = tracking_root(args.data)
         files = sorted(Path(args.detections).glob("*.txt"))
         if not files:

@@ -29,7 +29,8 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
   its id), the other is deleted.
 - ids are positive integers, unique over the tracker's life (a reset does not reuse them).
 
-Association, all classes at once (a pair of different classes is never allowed), in three stages:
+Association, all classes at once (a pair of different classes, other than two of one group, is never
+allowed), in three stages:
 
 1. gates: pairs are gated on the ground-plane distance (metres) between a track's predicted
    centre and a detection's centre, at ``gate_m + gate_per_m * depth`` (depth = the detection's
@@ -69,6 +70,16 @@ is unwrapped to the nearest of ``theta + k pi`` around the predicted yaw before 
 it neither breaks association nor spins the filter. The track's heading follows the majority
 of its measurements: when more of the recent measurements point the other way
 (``flip_vote_decay``), the track's yaw turns by pi.
+
+Class groups (``TrackerConfig.class_groups``, default Pedestrian + Cyclist): the classes of a
+group are tracked as one kind of object, because the detector's class between them is unsure
+(its box regression is class-agnostic: a person is often reported twice, as a pedestrian and as
+a cyclist, with the same box, and the higher score changes class from frame to frame). In a
+frame, detections of one group whose left boxes overlap by ``same_object_iou`` or more are one
+object: the highest-scored one is kept. Association pairs any classes of a group, with the
+group's first class's thresholds. A track's published class is the one with the largest sum of
+detection scores over its matched frames (each frame's merged detections add their own class's
+score), so a pedestrian the detector now and then calls a cyclist keeps one track and one class.
 
 Time: ``stamp`` is in seconds. A stamp earlier than the previous one (a bag looped, a replay
 restarted) resets every track; so does a change between posed and unposed frames.
@@ -156,9 +167,20 @@ class TrackerConfig:
                                                                      for k, v in DEFAULT_CLASS_PARAMS.items()})
     default: ClassParams = field(default_factory=ClassParams)
     min_score: float = 0.0
+    # Classes tracked as one kind of object (module doc, "Class groups"); a group's tracks use
+    # its first class's thresholds. () = every class on its own.
+    class_groups: tuple[tuple[str, ...], ...] = (("Pedestrian", "Cyclist"),)
+    same_object_iou: float = 0.7         # detections of one group whose left boxes overlap this much are one (0 = off)
 
     def params(self, cls: str) -> ClassParams:
         return self.classes.get(cls, self.default)
+
+    def group_of(self, cls: str) -> str:
+        """The association class of ``cls``: its group's first class, or itself."""
+        for g in self.class_groups:
+            if cls in g:
+                return g[0]
+        return cls
 
     def set(self, cls: str, name: str, value) -> None:
         """Set one threshold of one class (``cls`` = '*' for every class); checks the name."""
@@ -168,6 +190,29 @@ class TrackerConfig:
             cls, ClassParams(**self.default.__dict__))]
         for p in targets:
             setattr(p, name, type(getattr(p, name))(value))
+
+
+def parse_class_groups(text: str) -> tuple[tuple[str, ...], ...]:
+    """Class groups from ``"Pedestrian+Cyclist,A+B"`` (groups separated by ',', classes by '+';
+    empty: none). Raises ValueError naming the entry for an empty class name or a class in two
+    groups."""
+    groups, seen = [], set()
+    for entry in (e.strip() for e in str(text).split(",")):
+        if not entry:
+            continue
+        names = tuple(c.strip() for c in entry.split("+"))
+        if any(not c for c in names):
+            raise ValueError(f"class group {entry!r}: empty class name (expected CLASS+CLASS)")
+        twice = seen.intersection(names) or {c for c in names if names.count(c) > 1}
+        if twice:
+            raise ValueError(f"class group {entry!r}: {', '.join(sorted(twice))} in more than one place")
+        seen.update(names)
+        groups.append(names)
+    return tuple(groups)
+
+
+def format_class_groups(groups: tuple[tuple[str, ...], ...]) -> str:
+    return ",".join("+".join(g) for g in groups)
 
 
 CLASS_PARAM_NAMES = tuple(f.name for f in fields(ClassParams))
@@ -259,6 +304,7 @@ class _Detections:
     dims: np.ndarray
     R: np.ndarray
     gate: np.ndarray
+    votes: list[dict[str, float] | None] | None = None   # class -> score of each grouped detection
 
 
 @dataclass
@@ -324,6 +370,7 @@ class Tracker:
         self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
         self.contested = np.zeros(0, bool)  # born overlapping a live track (contested_iou)
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
+        self.class_score: list[dict[str, float]] = []   # summed detection score per class (published class)
         self._cls_idx = np.zeros(0, np.int64)    # row of each track's class in the parameter table
         self.last_stamp: float | None = None
         self._T0_inv: np.ndarray | None = None
@@ -353,6 +400,7 @@ class Tracker:
                                                                  self.score[m], self.vote[m])
         self.box, self.contested = self.box[m], self.contested[m]
         self.cls = [c for c, k in zip(self.cls, m) if k]
+        self.class_score = [c for c, k in zip(self.class_score, m) if k]
 
     # ----------------------------------------------------------------- frames
     def _frame(self, pose: np.ndarray | None) -> np.ndarray:
@@ -602,6 +650,12 @@ class Tracker:
         self.y[ti] = b * self.y[ti] + a * det.loc[di, 1]
         self.score[t_all] = det.score[d_all]
         self.box[t_all] = det.box[d_all]
+        if det.votes is not None:
+            for d, t in zip(d_all.tolist(), t_all.tolist()):
+                if det.votes[d] is not None:
+                    cs = self.class_score[t]
+                    for c, v in det.votes[d].items():
+                        cs[c] = cs.get(c, 0.0) + v
         self.hits[t_all] += 1
         self.misses[t_all] = 0
 
@@ -616,6 +670,7 @@ class Tracker:
         self.ids = np.concatenate([self.ids, np.arange(self._next_id, self._next_id + len(new))])
         self._next_id += len(new)
         self.cls += [det.names[k] for k in new]
+        self.class_score += [dict(det.votes[k] or {}) if det.votes is not None else {} for k in new]
         self._cls_idx = np.concatenate([self._cls_idx, det.cls[new]])
         self.hits = np.concatenate([self.hits, np.ones(len(new), np.int64)])
         self.misses = np.concatenate([self.misses, np.zeros(len(new), np.int64)])
@@ -633,6 +688,47 @@ class Tracker:
         self.contested = np.concatenate([self.contested, cont])
         self.box = np.concatenate([self.box, det.box[new]])
 
+    def _same_objects(self, objs: list) -> tuple[list, list[dict[str, float] | None] | None]:
+        """Class groups (module doc): ``objs`` less the lower-scored of any two detections of one
+        group whose left boxes overlap by ``same_object_iou`` or more, and per kept detection of a
+        group its class scores (the highest of each class merged into it; None for the others);
+        (objs, None) when no detection belongs to a group of two or more classes."""
+        cfg = self.config
+        gmap = {c: g[0] for g in cfg.class_groups if len(g) > 1 for c in g}
+        gi = [k for k, o in enumerate(objs) if o.cls in gmap]
+        if not gi:
+            return objs, None
+        votes: list[dict[str, float] | None] = [None] * len(objs)
+        for k in gi:
+            votes[k] = {objs[k].cls: float(objs[k].score)}
+        if cfg.same_object_iou <= 0 or len(gi) < 2:
+            return objs, votes
+        box = np.array([getattr(objs[k], "box_left", _NO_BOX) for k in gi], np.float64).reshape(len(gi), 4)
+        grp = np.array([gmap[objs[k].cls] for k in gi])
+        close = (_box_iou(box, box) >= cfg.same_object_iou) & (grp[:, None] == grp[None, :])
+        np.fill_diagonal(close, False)
+        if not close.any():
+            return objs, votes
+        keep = np.ones(len(objs), bool)
+        for a in sorted(np.nonzero(close.any(axis=1))[0].tolist(), key=lambda j: -float(objs[gi[j]].score)):
+            if not keep[gi[a]]:
+                continue                                   # merged into a higher-scored one already
+            for b in np.nonzero(close[a])[0].tolist():
+                if keep[gi[b]]:
+                    keep[gi[b]] = False
+                    o, v = objs[gi[b]], votes[gi[a]]
+                    v[o.cls] = max(v.get(o.cls, 0.0), float(o.score))
+        idx = np.nonzero(keep)[0].tolist()
+        return [objs[k] for k in idx], [votes[k] for k in idx]
+
+    def _published_class(self, k: int) -> str:
+        """Track ``k``'s class: the one of the largest summed score (its association class on a tie
+        or without scores)."""
+        cs = self.class_score[k]
+        if len(cs) < 2:
+            return next(iter(cs)) if cs else self.cls[k]
+        return max(cs, key=lambda c: (cs[c], c == self.cls[k]))
+
     # ----------------------------------------------------------------- the step
     def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
         """Track one frame of detections at ``stamp`` seconds (``pose``: camera-to-world 4x4 or
@@ -647,7 +743,11 @@ class Tracker:
         Rc, tc = T[:3, :3], T[:3, 3]
         min_score = self.config.min_score
         objs = [o for o in objects if float(o.score) >= min_score]
+        objs, votes = self._same_objects(objs)
         names = [o.cls for o in objs]
+        if votes is not None:
+            gmap = {c: g[0] for g in self.config.class_groups for c in g}
+            names = [gmap.get(c, c) for c in names]
         classes = sorted(set(self.cls) | set(names))
         ptab = self._ptab
         cidx, tab = self._param_table(classes)
@@ -659,6 +759,7 @@ class Tracker:
         if len(self) and dt > 0:
             self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
         det = self._detections(objs, names, cidx, tab, Rc, tc)
+        det.votes = votes
         n, nt = len(det.objs), len(self)
         det_track = np.full(n, -1, np.int64)
         dup = np.zeros(nt, bool)
@@ -718,8 +819,7 @@ class Tracker:
         vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
         dets = dets if dets is not None else [None] * len(idx)
-        cls = self.cls
-        names = [cls[k] for k in idx.tolist()]
+        names = [self._published_class(k) for k in idx.tolist()]
         # one Track per row: map() over the columns is the cheapest way to call it 50 times
         n = len(idx)
         misses, conf = ([0] * n, [True] * n) if matched else (self.misses[idx].tolist(), conf[idx].tolist())
