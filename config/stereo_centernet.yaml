@@ -31,6 +31,8 @@
     # Only detections of this centre score or more hide others (occlusion screening, alignment
     # pixel mask and pixel budget), so a lower score_threshold only adds detections.
     occluder_min_score: 0.25
+    # Published score of a detection the dense alignment did not refine (occluded, window-edge minimum): its centre score times this (1 = plain centre score).
+    unrefined_score_factor: 0.7
     # Minimum vertex-heatmap score for a keypoint to be used.
     keypoint_threshold: 0.1
     # Maximum detections per frame (top-K of the heatmap).

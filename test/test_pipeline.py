@@ -223,6 +223,7 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     nor thin out their pixel budget (``occluder_min_score``). Before, a threshold of 0.05 moved
     confident cars by up to 2 m on these frames."""
     extra = 0
+    detector.set_options(unrefined_score_factor=1.0)        # thresholds judge the centre score
     try:
         for f in frames[:4]:
             detector.set_options(score_threshold=0.25)
@@ -236,8 +237,33 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
                 np.testing.assert_allclose(b.location, a.location, atol=1e-4)
                 assert abs(b.rotation_y - a.rotation_y) < 1e-4 and b.refined == a.refined
     finally:
-        detector.set_options(score_threshold=0.25)
+        detector.set_options(score_threshold=0.25, unrefined_score_factor=0.7)
     assert extra > 0  # the lower threshold did add detections
+
+
+def test_unrefined_detections_publish_a_lower_score(detector, frames):
+    """Step 7 of the detector: the score of a detection the alignment did not refine is its centre
+    score times ``unrefined_score_factor``; refined ones keep theirs; no alignment, no factor."""
+    n_ref = n_unref = 0
+    try:
+        for f in frames[:4]:
+            detector.set_options(unrefined_score_factor=1.0)
+            plain = detector.detect(f.left, f.right, f.camera)
+            detector.set_options(unrefined_score_factor=0.5)
+            low = detector.detect(f.left, f.right, f.camera)
+            assert len(plain) == len(low)
+            for a, b in zip(plain, low):
+                np.testing.assert_allclose(b.location, a.location, atol=1e-9)
+                assert b.score == pytest.approx(a.score if a.refined else 0.5 * a.score)
+                n_ref, n_unref = n_ref + a.refined, n_unref + (not a.refined)
+            detector.set_options(dense_alignment="none")
+            off = detector.detect(f.left, f.right, f.camera)
+            assert not any(o.refined for o in off) and {round(o.score, 9) for o in off} <= {
+                round(o.score, 9) for o in plain}
+            detector.set_options(dense_alignment="screened")
+    finally:
+        detector.set_options(unrefined_score_factor=0.7, dense_alignment="screened")
+    assert n_ref > 0 and n_unref > 0            # both kinds occur on these frames
 
 
 # Frames of SEED (KITTI rig) that hold easy pedestrians and cyclists (listed in models/README.md):
@@ -280,13 +306,14 @@ def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames)
     held to 0.6 keep exactly the cars of the default run that score 0.6 or more (the text form
     a ROS parameter carries), and "" restores the model's own thresholds."""
     s = frames[1]
-    base = detector.detect(s.left, s.right, s.camera)
+    detector.set_options(unrefined_score_factor=1.0)        # compare centre scores
     try:
+        base = detector.detect(s.left, s.right, s.camera)
         detector.set_options(class_score_thresholds="Car=0.6")
         strict = detector.detect(s.left, s.right, s.camera)
         assert detector.options["class_score_thresholds"] == {"Car": 0.6}
     finally:
-        detector.set_options(class_score_thresholds="")
+        detector.set_options(class_score_thresholds="", unrefined_score_factor=0.7)
     assert detector.options["class_score_thresholds"] == dict(detector.cfg.class_thresholds)
     want = sorted((o.cls, o.score) for o in base if o.cls != "Car" or o.score >= 0.6)
     assert sorted((o.cls, o.score) for o in strict) == want

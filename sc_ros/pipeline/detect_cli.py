@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: the model's own; '' = none)")
     p.add_argument("--occluder-min-score", type=float, default=None, metavar="S",
                    help="only detections of this score or more hide others (default: the model's centre threshold)")
+    p.add_argument("--unrefined-score-factor", type=float, default=None, metavar="F",
+                   help="score factor of detections the alignment did not refine (default 0.7; 1 = off)")
     p.add_argument("--align-window-fraction", type=float, default=None, metavar="F",
                    help="alignment depth window half-width as a fraction of the solved depth (default 0.15)")
     p.add_argument("--align-window-min-m", type=float, default=None, metavar="M",
@@ -81,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
-    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "align_window_fraction",
+    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+              "align_window_fraction",
               "align_window_min_m", "solve_max_residual_px", "max_input_pixels"):
         if getattr(args, k) is not None:
             opts[k] = getattr(args, k)

@@ -45,6 +45,13 @@ Stages (timed in ``last_timing``, milliseconds):
    (visible objects only, the paper's method), ``all`` or ``none``, over a metric depth window
    (``align_window_fraction`` of the depth, at least ``align_window_min_m``) widened on an edge
    minimum; objects still on an edge stay unrefined (``align_edge_unrefined`` counts them).
+7. score: with alignment on, a detection it did not refine (screened as occluded, its best on a
+   window edge, too few pixels) keeps the solve's coarser 3D box, so its published score is the
+   centre score times ``unrefined_score_factor`` (default 0.7; 1 = the plain centre score). Not
+   in the paper: its score is the 2D heatmap's, which ranks a well-placed and a badly placed 3D
+   box alike. On two tuning sets (seeds 557 and 558, KITTI rig) it raised Car AP_3D@0.7 by 1.2
+   and 0.5 and AP_3D@0.5 by 1.4 and 1.5 (models/README.md). Thresholds (``score_threshold``,
+   per class, ``occluder_min_score``) judge the centre score before this factor.
 
 Between decode and the solve, a checkpoint that carries a refiner (:mod:`sc_ros.model.refiner`,
 not in the paper) corrects the box edges and the dims it was trained to correct from
@@ -78,6 +85,7 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 # Residual gate of the box solve (RMS px for boxes up to 100 px tall, scaled with taller ones;
 # chosen from the shipped model's residuals, geometry.solver).
 SOLVE_MAX_RESIDUAL_PX = 20.0
+UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
 
 
 def parse_class_scores(value) -> dict[str, float]:
@@ -177,7 +185,9 @@ class StereoDetector:
     ``class_priors`` (name -> (L, W, H) m) overriding the checkpoint's, ``class_score_thresholds``
     (name -> score, or the text ``"Pedestrian=0.15,Cyclist=0.2"``; default the checkpoint's
     ``class_thresholds``): per class, the centre score a detection needs instead of
-    ``score_threshold`` (names the model lacks have no effect; ``""`` = the checkpoint's).
+    ``score_threshold`` (names the model lacks have no effect; ``""`` = the checkpoint's),
+    ``unrefined_score_factor`` (0..1: the published score of a detection the alignment did not
+    refine is its centre score times this; module doc, step 7).
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -218,6 +228,7 @@ class StereoDetector:
             # only detections this confident hide others (screening, alignment mask and budget)
             "occluder_min_score": cfg.center_threshold,
             "class_score_thresholds": dict(cfg.class_thresholds),
+            "unrefined_score_factor": UNREFINED_SCORE_FACTOR,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -244,7 +255,8 @@ class StereoDetector:
                 v = parse_class_scores(v) if v != "" else dict(self.cfg.class_thresholds)
             if k == "max_input_pixels" and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
-            if k in ("score_threshold", "occluder_min_score") and (isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
+            if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor") and (
+                    isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
                 raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
                 raise ValueError(f"dims_refiner must be true or false, got {v!r}")
@@ -451,9 +463,12 @@ class StereoDetector:
         out = []
         names = self.cfg.class_names
         kps = cam.project_left(box3d.bottom_vertices(dims, loc, ry))
+        # step 7: an unrefined 3D box is less sure than a refined one (after every threshold)
+        score = d.scores if mode == "none" else np.where(refined, d.scores, d.scores * float(
+            self.options["unrefined_score_factor"]))
         for i in np.where(good)[0]:
             alpha = float(box3d.ry_to_alpha(ry[i], loc[i, 0], loc[i, 2]))
-            out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(d.scores[i]), box_left=bl[i],
+            out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(score[i]), box_left=bl[i],
                                 box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
         return out

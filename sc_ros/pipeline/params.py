@@ -55,6 +55,8 @@ PARAMS: tuple[Param, ...] = (
     Param("occluder_min_score", 0.25, "Only detections of this centre score or more hide others (occlusion "
           "screening, alignment pixel mask and pixel budget), so a lower score_threshold only adds detections.",
           range=(0.0, 1.0)),
+    Param("unrefined_score_factor", 0.7, "Published score of a detection the dense alignment did not refine "
+          "(occluded, window-edge minimum): its centre score times this (1 = plain centre score).", range=(0.0, 1.0)),
     Param("keypoint_threshold", 0.1, "Minimum vertex-heatmap score for a keypoint to be used.", range=(0.0, 1.0)),
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
     Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
@@ -145,7 +147,8 @@ def validate(name: str, value: Any) -> str | None:
 DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 
 # Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "keypoint_threshold",
-                    "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy", "orientation",
+DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+                    "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy",
+                    "orientation",
                     "dims_refiner", "align_window_fraction", "align_window_min_m", "align_search_step_px",
                     "solve_max_residual_px")
