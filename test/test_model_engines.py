@@ -257,7 +257,10 @@ def test_int8_on_another_backend_runs_fp32_and_says_so(small):
 
 def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
     """The shipped model quantised to int8 finds the cars OpenVINO f32 finds (2D IoU >= 0.7, same
-    class, depth within 5 %); on the val set it costs 0.9 AP_3D@0.7 (README)."""
+    class, depth within 5 % or, for far objects, 2 sigma_z = 2 z^2 0.5 px / (f b), the rig's
+    stereo limit: at 60 m on the KITTI rig the alignment's cost has minima metres apart, and a
+    small change of the network's boxes may pick another); on the val set it costs 0.9
+    AP_3D@0.7 (README)."""
     from sc_ros.geometry.iou import iou_2d
     from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
@@ -269,8 +272,10 @@ def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
         want = [o for o in f32.detect(f.left, f.right, f.camera) if o.score >= 0.5]
         got = i8.detect(f.left, f.right, f.camera)
         for a in want:
+            z = a.location[2]
+            tol = max(0.05 * z, 2 * z * z * 0.5 / (f.camera.fx * f.camera.baseline))
             ok = [b for b in got if b.cls == a.cls and float(np.ravel(iou_2d(b.box_left, a.box_left))[0]) >= 0.7
-                  and abs(b.location[2] - a.location[2]) <= 0.05 * a.location[2]]
+                  and abs(b.location[2] - z) <= tol]
             assert ok, (a.box_left, a.location)
         n += len(want)
     assert n >= 3
