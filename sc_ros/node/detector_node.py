@@ -519,8 +519,8 @@ class StereoCenterNetCore:
         # the markers are most of the node's own per-frame cost (~200 Point messages at 6 objects).
         tracks = None
         if self.p["tracking"]:
-            ids, marks, tracks = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]),
-                                                    all_tracks=pubs["tracks"].get_subscription_count() > 0)
+            ids, marks, tracks, objects = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]),
+                                                             all_tracks=pubs["tracks"].get_subscription_count() > 0)
         pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
         f.t_out = time.perf_counter()
         if tracks is not None:

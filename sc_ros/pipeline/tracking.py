@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import bisect
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -148,12 +148,18 @@ class TrackingStage:
             return self._poses[k]
 
     def step(self, objects: list, stamp_ns: int, use_odometry: bool = True, all_tracks: bool = True):
-        """(ids, per-object (id, velocity) or None, confirmed tracks) for one frame; the confirmed
-        tracks (coasting ones included: the ``~/tracks`` state) are None unless ``all_tracks``."""
+        """(ids, per-object (id, velocity) or None, confirmed tracks, published objects) for one
+        frame; the confirmed tracks (coasting ones included: the ``~/tracks`` state) are None unless
+        ``all_tracks``. The published objects are ``objects`` with each confirmed-tracked one
+        carrying its track's class: with class groups a person's class is the track's (the class
+        of the largest summed score over its frames), not the one the detector happened to give
+        it in this frame, so ``detections_3d`` and the track state agree."""
         pose = self.pose_at(stamp_ns) if use_odometry else None
         with self._lock:
             out = self.tracker.update(objects, stamp_ns * 1e-9, pose)
             tracks: list[Track] | None = self.tracker.tracks(pose) if all_tracks else None
         by_obj = {id(t.detection): t for t in out}
         marks = [(str(by_obj[id(o)].track_id), by_obj[id(o)].velocity) if id(o) in by_obj else None for o in objects]
-        return [m[0] if m else "" for m in marks], marks, tracks
+        published = [replace(o, cls=by_obj[id(o)].cls) if id(o) in by_obj and by_obj[id(o)].cls != o.cls else o
+                     for o in objects]
+        return [m[0] if m else "" for m in marks], marks, tracks, published
