@@ -217,6 +217,15 @@ def test_invalid_solves_are_dropped_and_counted(detector, frames):
     assert gated == [] and detector.last_timing["dropped_invalid_solves"] >= len(kept)
 
 
+def _detect_under(detector, f, *option_sets: dict) -> list:
+    """The detections of frame ``f`` under each set of detector options, in turn."""
+    out = []
+    for opts in option_sets:
+        detector.set_options(**opts)
+        out.append(detector.detect(f.left, f.right, f.camera))
+    return out
+
+
 def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     """Lowering ``score_threshold`` adds low-score detections and changes none of the others:
     they neither occlude the confident ones in the screening, nor mask their alignment pixels,
@@ -226,10 +235,7 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     detector.set_options(unrefined_score_factor=1.0)        # thresholds judge the centre score
     try:
         for f in frames[:4]:
-            detector.set_options(score_threshold=0.25)
-            hi = detector.detect(f.left, f.right, f.camera)
-            detector.set_options(score_threshold=0.05)
-            lo = detector.detect(f.left, f.right, f.camera)
+            hi, lo = _detect_under(detector, f, dict(score_threshold=0.25), dict(score_threshold=0.05))
             kept = [o for o in lo if o.score >= 0.25]
             extra += len(lo) - len(kept)
             assert len(kept) == len(hi)
@@ -247,10 +253,7 @@ def test_unrefined_detections_publish_a_lower_score(detector, frames):
     n_ref = n_unref = 0
     try:
         for f in frames[:4]:
-            detector.set_options(unrefined_score_factor=1.0)
-            plain = detector.detect(f.left, f.right, f.camera)
-            detector.set_options(unrefined_score_factor=0.5)
-            low = detector.detect(f.left, f.right, f.camera)
+            plain, low = _detect_under(detector, f, dict(unrefined_score_factor=1.0), dict(unrefined_score_factor=0.5))
             assert len(plain) == len(low)
             for a, b in zip(plain, low):
                 np.testing.assert_allclose(b.location, a.location, atol=1e-9)
