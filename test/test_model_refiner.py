@@ -288,3 +288,25 @@ def test_a_checkpoint_carries_one_refiner_per_group_of_classes(tmp_path):
     bad = write_checkpoint(tmp_path / "bad.pt", ck)
     with pytest.raises(CheckpointError, match=r"dims_refiner\[1\]: class 'Car' already has refiner \[0\]"):
         load_model(bad)
+
+
+def test_train_refiner_classes_option_trains_on_those_classes_only(tiny_folder, tmp_path, capsys):
+    """``--classes Car``: examples of cars only, and a refiner that says so (a checkpoint then
+    carries it beside another class group's refiner); a class the model lacks is refused."""
+    from sc_ros.cli import main
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
+    from sc_ros.train.refiner import collect
+
+    det = StereoDetector(default_model_path(), dims_refiner=False, precision="fp32")
+    every = collect(det, str(tiny_folder), match_iou=0.3)
+    cars = collect(det, str(tiny_folder), match_iou=0.3, classes=("Car",))
+    assert set(every["cls"].tolist()) > {"Car"}                    # these frames have cyclists too
+    assert set(cars["cls"].tolist()) == {"Car"} and len(cars["cls"]) == int((every["cls"] == "Car").sum())
+    out = tmp_path / "car_refiner.pt"
+    assert main(["train-refiner", "--data", str(tiny_folder), "--out", str(out), "--steps", "3",
+                 "--batch-size", "8", "--classes", "Car"]) == 0
+    assert torch.load(out, weights_only=False)["dims_refiner"]["config"]["classes"] == ["Car"]
+    assert main(["train-refiner", "--data", str(tiny_folder), "--out", str(tmp_path / "x.pt"),
+                 "--classes", "Car,Tram"]) == 2
+    assert "Tram not among the model's classes" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

@@ -29,9 +29,10 @@ from sc_ros.train.optim import adamw
 
 
 def collect(det, root: str, split: str | None = None, limit: int | None = None, match_iou: float = 0.5,
-            log=None) -> dict[str, np.ndarray]:
+            log=None, classes: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     """Examples of one KITTI-layout folder: crops (N, 6, h, w) uint8, scalars, net / GT dims,
-    detected / GT boxes (left (N, 4), right (N, 4), px)."""
+    detected / GT boxes (left (N, 4), right (N, 4), px); ``classes``: only detections and
+    ground truth of these classes (None: every class of the model)."""
     from sc_ros.data.crops import inputs
     from sc_ros.data.kitti import KittiObjectDataset
     from sc_ros.eval.loader import gt_right_boxes
@@ -40,12 +41,13 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
     ds = KittiObjectDataset(root, split=split, classes=None)
     n_img = min(limit, len(ds)) if limit else len(ds)
     names = det.class_names
+    wanted = set(names if classes is None else classes)
     parts: dict[str, list] = {k: [] for k in ("crops", "scalars", "net", "gt", "box_left", "box_right",
                                               "gt_left", "gt_right", "cls")}
     for i in range(n_img):
         s = ds[i]
         d, bl, br = det.network_detections(s.left, s.right, s.camera)
-        gts = [g for g in s.labels if g.type in names]
+        gts = [g for g in s.labels if g.type in names and g.type in wanted]
         if len(d.scores) == 0 or not gts:
             continue
         ov = iou_2d(bl, np.array([g.bbox for g in gts]))
@@ -156,6 +158,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--match-iou", type=float, default=0.5)
     p.add_argument("--limit", type=int, default=None, help="only the first N images of --data")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--classes", default=None,
+                   help="comma list of the model's classes to train on and apply to (default: all of them); "
+                        "a checkpoint may carry one refiner per group of classes")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -173,11 +178,18 @@ def run(args: argparse.Namespace) -> int:
     src = Path(args.checkpoint or default_model_path())
     try:
         det = StereoDetector(src, dims_refiner=False)
-        # trained on (and applied to) every class of the model that has examples in --data
+        # trained on (and applied to) the chosen classes of the model (all by default)
+        classes = list(det.class_names)
+        if args.classes:
+            classes = [c.strip() for c in args.classes.split(",") if c.strip()]
+            unknown = [c for c in classes if c not in det.class_names]
+            if unknown or not classes:
+                raise ValueError(f"--classes {args.classes!r}: {', '.join(unknown) or 'no class'} not among the "
+                                 f"model's classes ({', '.join(det.class_names)})")
         cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()],
-                                       "boxes": args.boxes, "classes": list(det.class_names)})
+                                       "boxes": args.boxes, "classes": classes})
         t0 = time.perf_counter()
-        data = collect(det, args.data, args.split, args.limit, args.match_iou, log)
+        data = collect(det, args.data, args.split, args.limit, args.match_iou, log, tuple(classes))
         log(f"{len(data['crops'])} training examples from {args.data} ({time.perf_counter() - t0:.0f} s)")
         t1 = time.perf_counter()
         model = train(data, cfg, steps=args.steps, batch=args.batch_size, lr=args.lr, seed=args.seed, log=log)
@@ -186,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
                   "steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
                   "train_seconds": round(wall, 1), "detector": src.name}
         if args.val:
-            v = collect(det, args.val, None, None, args.match_iou, log)
+            v = collect(det, args.val, None, None, args.match_iou, log, tuple(classes))
             from sc_ros.model.refiner import box_edges, decode, decode_boxes
 
             corr = predict(model, v["crops"], v["scalars"])
