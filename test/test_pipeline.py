@@ -279,7 +279,7 @@ def test_the_shipped_model_finds_pedestrians_and_cyclists(detector):
     """Recall per class over easy pedestrians and cyclists: a detection of the same class with
     2D IoU >= 0.5 whose ground-plane centre lies within max(1 m, 0.1 z) of the label's. At the
     operating point Pedestrian=0.15,Cyclist=0.15 (``class_score_thresholds``; measured
-    models/README.md: 17/22 and 7/10; at the default 0.25, 15/22 and 5/10)."""
+    models/README.md: the stage-5 file 15/22 and 7/10; at the default 0.25, 15/22 and 6/10)."""
     src = SynthStereoSource(seed=SEED, n_frames=max(VRU_FRAMES) + 1)
     found = {"Pedestrian": [0, 0], "Cyclist": [0, 0]}
     detector.set_options(class_score_thresholds="Pedestrian=0.15,Cyclist=0.15")
