@@ -52,19 +52,22 @@ def test_tracker_parameters_have_ranges_and_defaults():
     assert "one of" in validate("odom_child_axes", "sideways")
 
 
+def _person(cls, score):
+    """One walker at 12 m, as the detector reports it in ``cls`` (a fixed left box, px)."""
+    return Object3D(cls=cls, score=score, dims=(1.75, 0.66, 0.84), location=(0.0, 1.65, 12.0),
+                    box_left=(588.0, 68.0, 630.0, 172.0))
+
+
 def test_a_person_reported_in_two_classes_gets_one_id_and_groups_are_parameters():
-    def person(cls, score):
-        return Object3D(cls=cls, score=score, dims=(1.75, 0.66, 0.84), location=(0.0, 1.65, 12.0),
-                        box_left=(588.0, 68.0, 630.0, 172.0))
     st = TrackingStage()
     for k in range(3):
-        frame = [person("Pedestrian", 0.6), person("Cyclist", 0.4)]
+        frame = [_person("Pedestrian", 0.6), _person("Cyclist", 0.4)]
         ids, _, tracks, _ = st.step(frame, k * 100_000_000)
     assert ids[0] and ids[1] == ""            # the duplicate was merged into the pedestrian's track
     assert [t.cls for t in tracks] == ["Pedestrian"]
     st = TrackingStage(tracker_config_from_params({"track_class_groups": "", "track_same_object_iou": 0.7}))
     for k in range(3):
-        ids, _, tracks, _ = st.step([person("Pedestrian", 0.6), person("Cyclist", 0.4)], k * 100_000_000)
+        ids, _, tracks, _ = st.step([_person("Pedestrian", 0.6), _person("Cyclist", 0.4)], k * 100_000_000)
     assert all(ids) and sorted(t.cls for t in tracks) == ["Cyclist", "Pedestrian"]
     assert "track_class_groups" in BY_NAME and validate("track_same_object_iou", 0.7) is None
 
@@ -72,14 +75,11 @@ def test_a_person_reported_in_two_classes_gets_one_id_and_groups_are_parameters(
 def test_a_tracked_person_is_published_with_its_tracks_class():
     """The detector calls a person a cyclist in one frame (higher cyclist score): detections_3d
     still says Pedestrian, the class of the track's summed scores, and the id stays."""
-    def person(cls, score):
-        return Object3D(cls=cls, score=score, dims=(1.75, 0.66, 0.84), location=(0.0, 1.65, 12.0),
-                        box_left=(588.0, 68.0, 630.0, 172.0))
     st = TrackingStage()
     for k in range(4):
-        ids, _, _, pub = st.step([person("Pedestrian", 0.6), person("Cyclist", 0.4)], k * 100_000_000)
+        ids, _, _, pub = st.step([_person("Pedestrian", 0.6), _person("Cyclist", 0.4)], k * 100_000_000)
     tid = ids[0]
-    frame = [person("Pedestrian", 0.35), person("Cyclist", 0.5)]
+    frame = [_person("Pedestrian", 0.35), _person("Cyclist", 0.5)]
     ids, _, tracks, pub = st.step(frame, 400_000_000)
     assert ids == ["", tid]                                   # the cyclist detection is the kept one
     assert [o.cls for o in pub] == ["Pedestrian", "Pedestrian"] and pub[1].score == 0.5
@@ -87,5 +87,5 @@ def test_a_tracked_person_is_published_with_its_tracks_class():
     assert [t.cls for t in tracks] == ["Pedestrian"]
     st = TrackingStage(tracker_config_from_params({"track_class_groups": ""}))
     for k in range(3):
-        _, _, _, pub = st.step([person("Cyclist", 0.5)], k * 100_000_000)
+        _, _, _, pub = st.step([_person("Cyclist", 0.5)], k * 100_000_000)
     assert [o.cls for o in pub] == ["Cyclist"]                # without groups: the detector's class

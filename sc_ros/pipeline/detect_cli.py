@@ -84,8 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
     for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
-              "align_window_fraction",
-              "align_window_min_m", "solve_max_residual_px", "max_input_pixels"):
+              "align_window_fraction", "align_window_min_m", "solve_max_residual_px", "max_input_pixels"):
         if getattr(args, k) is not None:
             opts[k] = getattr(args, k)
     if args.track:

@@ -149,6 +149,5 @@ DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
                     "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy",
-                    "orientation",
-                    "dims_refiner", "align_window_fraction", "align_window_min_m", "align_search_step_px",
-                    "solve_max_residual_px")
+                    "orientation", "dims_refiner", "align_window_fraction", "align_window_min_m",
+                    "align_search_step_px", "solve_max_residual_px")

@@ -746,8 +746,7 @@ class Tracker:
         objs, votes = self._same_objects(objs)
         names = [o.cls for o in objs]
         if votes is not None:
-            gmap = {c: g[0] for g in self.config.class_groups for c in g}
-            names = [gmap.get(c, c) for c in names]
+            names = [self.config.group_of(c) for c in names]
         classes = sorted(set(self.cls) | set(names))
         ptab = self._ptab
         cidx, tab = self._param_table(classes)

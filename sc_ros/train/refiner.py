@@ -41,13 +41,13 @@ def collect(det, root: str, split: str | None = None, limit: int | None = None, 
     ds = KittiObjectDataset(root, split=split, classes=None)
     n_img = min(limit, len(ds)) if limit else len(ds)
     names = det.class_names
-    wanted = set(names if classes is None else classes)
+    wanted = set(names) if classes is None else set(names) & set(classes)
     parts: dict[str, list] = {k: [] for k in ("crops", "scalars", "net", "gt", "box_left", "box_right",
                                               "gt_left", "gt_right", "cls")}
     for i in range(n_img):
         s = ds[i]
         d, bl, br = det.network_detections(s.left, s.right, s.camera)
-        gts = [g for g in s.labels if g.type in names and g.type in wanted]
+        gts = [g for g in s.labels if g.type in wanted]
         if len(d.scores) == 0 or not gts:
             continue
         ov = iou_2d(bl, np.array([g.bbox for g in gts]))
@@ -163,6 +163,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "a checkpoint may carry one refiner per group of classes")
 
 
+def _comma_list(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -181,12 +185,12 @@ def run(args: argparse.Namespace) -> int:
         # trained on (and applied to) the chosen classes of the model (all by default)
         classes = list(det.class_names)
         if args.classes:
-            classes = [c.strip() for c in args.classes.split(",") if c.strip()]
+            classes = _comma_list(args.classes)
             unknown = [c for c in classes if c not in det.class_names]
             if unknown or not classes:
                 raise ValueError(f"--classes {args.classes!r}: {', '.join(unknown) or 'no class'} not among the "
                                  f"model's classes ({', '.join(det.class_names)})")
-        cfg = RefinerConfig.from_dict({"apply": [a.strip() for a in args.apply.split(",") if a.strip()],
+        cfg = RefinerConfig.from_dict({"apply": _comma_list(args.apply),
                                        "boxes": args.boxes, "classes": classes})
         t0 = time.perf_counter()
         data = collect(det, args.data, args.split, args.limit, args.match_iou, log, tuple(classes))
