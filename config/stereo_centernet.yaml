@@ -125,6 +125,8 @@
     track_car_contested_min_hits: 3
     # Car tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
     track_car_box_max_misses: 5
+    # Car detections scored lower are not tracked (published without an id).
+    track_car_detection_min_score: 0.0
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
@@ -157,6 +159,8 @@
     track_pedestrian_contested_min_hits: 3
     # Pedestrian tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
     track_pedestrian_box_max_misses: 5
+    # Pedestrian detections scored lower are not tracked (published without an id).
+    track_pedestrian_detection_min_score: 0.25
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
@@ -189,3 +193,5 @@
     track_cyclist_contested_min_hits: 3
     # Cyclist tracks missed for more frames take no box-overlap match (recovery and depth-outlier stages).
     track_cyclist_box_max_misses: 5
+    # Cyclist detections scored lower are not tracked (published without an id).
+    track_cyclist_detection_min_score: 0.25

@@ -434,3 +434,23 @@ def test_class_score_sum_decides_the_published_class():
         out = tr.update([person(0.0, 10.0, "Pedestrian", 0.9 if k == 0 else 0.3),
                          person(0.0, 10.0, "Cyclist", 0.2 if k == 0 else 0.5)], 0.1 * k)
     assert len(out) == 1 and out[0].cls == "Cyclist"        # sums: Cyclist 2.7, Pedestrian 2.4
+
+
+def test_detections_below_their_class_floor_are_not_tracked():
+    """``detection_min_score`` per class (default 0.25 for people, 0 for cars): a walker scored
+    0.2 makes no track while a car scored 0.2 does; at 0.3, or with the floor set to 0, the
+    walker is tracked too."""
+    def run(cfg, score):
+        tr = Tracker(cfg)
+        for k in range(6):
+            out = tr.update([car(-3.0, 20.0, score=score), car(3.0, 12.0, cls="Pedestrian", score=score)], 0.1 * k)
+        return sorted(o.cls for o in out)
+
+    assert TrackerConfig().params("Cyclist").detection_min_score == 0.25
+    assert run(TrackerConfig(), 0.2) == ["Car"]
+    assert run(TrackerConfig(), 0.3) == ["Car", "Pedestrian"]
+    cfg = TrackerConfig()
+    cfg.set("Pedestrian", "detection_min_score", 0.0)
+    assert run(cfg, 0.2) == ["Car", "Pedestrian"]
+    cfg.min_score = 0.25                       # the config's floor holds for every class
+    assert run(cfg, 0.2) == []

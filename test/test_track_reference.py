@@ -31,7 +31,12 @@ def _configs() -> dict[str, TrackerConfig]:
                              ("Cyclist", "outlier_iou", 0.0), ("Car", "flip_vote_decay", 0.0),
                              ("Car", "min_hits", 3)]:
         b.set(cls, name, value)
-    return {"default": TrackerConfig(class_groups=()), "switched": b, "grouped": TrackerConfig()}
+    # "default" and "grouped" track people of any score, as recorded before the per-class floors
+    # (detection_min_score, tested in test_track.py); "switched"'s min_score 0.3 is above them
+    default, grouped = TrackerConfig(class_groups=()), TrackerConfig()
+    for cfg in (default, grouped):
+        cfg.set("*", "detection_min_score", 0.0)
+    return {"default": default, "switched": b, "grouped": grouped}
 
 
 def _box(cls: str, x: float, y: float, z: float) -> np.ndarray:

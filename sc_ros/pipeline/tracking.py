@@ -63,6 +63,8 @@ TRACK_PARAM_SPECS = (
     TrackParamSpec("contested_min_hits", (1, 50), "matched frames before a contested {cls} track is confirmed"),
     TrackParamSpec("box_max_misses", (0, 100), "{cls} tracks missed for more frames take no box-overlap match "
                    "(recovery and depth-outlier stages)"),
+    TrackParamSpec("detection_min_score", (0.0, 1.0), "{cls} detections scored lower are not tracked (published "
+                   "without an id)"),
 )
 
 

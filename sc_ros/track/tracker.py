@@ -81,6 +81,14 @@ group's first class's thresholds. A track's published class is the one with the 
 detection scores over its matched frames (each frame's merged detections add their own class's
 score), so a pedestrian the detector now and then calls a cyclist keeps one track and one class.
 
+Scores: a detection scored below its class's ``detection_min_score`` (or the config's
+``min_score``, whichever is higher) is not tracked; the detector still publishes it, without an
+id. Default 0 for cars and 0.25 for pedestrians and cyclists: under the detector's defaults
+(score threshold 0.25, ``unrefined_score_factor`` 0.7) that leaves out the people the dense
+alignment did not refine whose raw score is below 0.36, which on the tuning drives (seed 2120,
+10 x 100 frames) were mostly false detections that made short tracks: Pedestrian HOTA 32.3 ->
+34.9, Cyclist 14.6 -> 24.9, Car unchanged (README.md, "Tracking").
+
 Time: ``stamp`` is in seconds. A stamp earlier than the previous one (a bag looped, a replay
 restarted) resets every track; so does a change between posed and unposed frames.
 """
@@ -148,20 +156,22 @@ class ClassParams:
     contested_iou: float = 0.3           # a birth whose box overlaps a live track's last box this much (0 = off) ...
     contested_min_hits: int = 3          # ... is confirmed on this many matched frames instead of min_hits
     box_max_misses: int = 5              # stages 2 and 3 (box overlap) take tracks missed at most this many frames
+    detection_min_score: float = 0.0     # detections of this class scored lower are not tracked (0..1)
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
     "Pedestrian": ClassParams(q_pos=0.5, q_yaw=4.0, sigma_lateral_m=0.15, sigma_yaw_rad=0.5, init_vel_sigma_mps=2.0,
-                              init_yaw_rate_sigma=1.0, gate_m=1.5, gate_per_m=0.05),
+                              init_yaw_rate_sigma=1.0, gate_m=1.5, gate_per_m=0.05, detection_min_score=0.25),
     "Cyclist": ClassParams(q_pos=0.8, q_yaw=2.0, sigma_lateral_m=0.2, sigma_yaw_rad=0.3, init_vel_sigma_mps=5.0,
-                           init_yaw_rate_sigma=0.8, gate_m=2.5, gate_per_m=0.08),
+                           init_yaw_rate_sigma=0.8, gate_m=2.5, gate_per_m=0.08, detection_min_score=0.25),
 }
 
 
 @dataclass
 class TrackerConfig:
     """Per-class parameters (``classes``; a class not named uses ``default``) and the lowest
-    detection score the tracker takes (``min_score``, 0..1)."""
+    detection score the tracker takes for any class (``min_score``, 0..1; each class's own floor
+    is its ``detection_min_score``)."""
 
     classes: dict[str, ClassParams] = field(default_factory=lambda: {k: ClassParams(**v.__dict__)
                                                                      for k, v in DEFAULT_CLASS_PARAMS.items()})
@@ -741,8 +751,10 @@ class Tracker:
         self.last_stamp, self._posed = stamp, posed
         T = self._frame(pose)
         Rc, tc = T[:3, :3], T[:3, 3]
-        min_score = self.config.min_score
-        objs = [o for o in objects if float(o.score) >= min_score]
+        cfg = self.config
+        floor = {c: max(cfg.min_score, p.detection_min_score) for c, p in cfg.classes.items()}
+        base = max(cfg.min_score, cfg.default.detection_min_score)
+        objs = [o for o in objects if float(o.score) >= floor.get(o.cls, base)]
         objs, votes = self._same_objects(objs)
         names = [o.cls for o in objs]
         if votes is not None:
