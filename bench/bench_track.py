@@ -2,8 +2,9 @@
 
 - ``track.ms_per_frame_50_objects``: ``Tracker.update`` on a steady scene of 50 objects (30 cars,
   15 pedestrians, 5 cyclists, each moving at constant velocity, 0.1-0.3 m position noise, 10 Hz,
-  with ego poses: the odometry path), median over 200 frames after 20 frames of warm-up (all
-  tracks confirmed, every detection matched). Baseline: the same frames at 10 objects (how the
+  with ego poses and the camera matrix, each detection with its left-image box: the node's path),
+  median over 200 frames after 20 frames of warm-up (all tracks confirmed, every detection
+  matched). Baseline: the same frames at 10 objects (how the
   cost grows with the number of objects).
 """
 
@@ -21,6 +22,14 @@ from sc_ros.track import Tracker
 
 CLASSES = ["Car"] * 30 + ["Pedestrian"] * 15 + ["Cyclist"] * 5
 DIMS = {"Car": (1.5, 1.6, 3.9), "Pedestrian": (1.7, 0.6, 0.8), "Cyclist": (1.7, 0.6, 1.8)}
+P_LEFT = np.array([[721.5, 0.0, 609.6, 0.0], [0.0, 721.5, 172.9, 0.0], [0.0, 0.0, 1.0, 0.0]])   # KITTI's P2
+
+
+def _box(c: str, x: float, z: float) -> np.ndarray:
+    """Left-image box (x1, y1, x2, y2) px of an object of class ``c`` standing at (x, 1.6, z) m."""
+    h, w, _ = DIMS[c]
+    f, cx, cy = P_LEFT[0, 0], P_LEFT[0, 2], P_LEFT[1, 2]
+    return np.array([cx + f * (x - w / 2) / z, cy + f * (1.6 - h) / z, cx + f * (x + w / 2) / z, cy + f * 1.6 / z])
 
 
 def _scene(n: int, rng: np.random.Generator):
@@ -44,7 +53,7 @@ def _frames(n: int, n_frames: int, seed: int = 0):
         p = pos + vel * t
         dets = [Object3D(cls=c, score=0.8, dims=DIMS[c], location=(x + rng.normal(0, 0.1), 1.6,
                                                                      z - T[2, 3] + rng.normal(0, 0.3)),
-                         rotation_y=0.3) for c, (x, z) in zip(cls, p)]
+                         rotation_y=0.3, box_left=_box(c, x, z - T[2, 3])) for c, (x, z) in zip(cls, p)]
         out.append((t, T, dets))
     return out
 
@@ -56,7 +65,7 @@ def _per_frame_ms(n: int, warmup: int = 20, frames: int = 200) -> tuple[float, i
     published = 0
     for k, (t, T, dets) in enumerate(data):
         t0 = time.perf_counter()
-        out = tr.update(dets, t, T)
+        out = tr.update(dets, t, T, P_LEFT)
         dt = time.perf_counter() - t0
         if k >= warmup:
             times.append(dt)
@@ -75,7 +84,8 @@ def main() -> None:
     ms10, pub10 = _per_frame_ms(10)
     write_results("track", [
         record("track.ms_per_frame_50_objects", ms50, "ms", goal=1.0, baseline="track.ms_per_frame_10_objects",
-               published_tracks=pub50, frames=200, classes="30 Car, 15 Pedestrian, 5 Cyclist", odometry=True),
+               published_tracks=pub50, frames=200, classes="30 Car, 15 Pedestrian, 5 Cyclist", odometry=True,
+               camera_matrix=True),
         record("track.ms_per_frame_10_objects", ms10, "ms", published_tracks=pub10, frames=200),
     ])
 

@@ -454,3 +454,58 @@ def test_detections_below_their_class_floor_are_not_tracked():
     assert run(cfg, 0.2) == ["Car", "Pedestrian"]
     cfg.min_score = 0.25                       # the config's floor holds for every class
     assert run(cfg, 0.2) == []
+
+
+def _kitti_P(f=721.5, cx=609.6, cy=172.9):
+    return np.array([[f, 0.0, cx, 0.0], [0.0, f, cy, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+def _forward(k: float) -> np.ndarray:
+    """Camera-to-world pose of a rig driven k metres forward (camera z)."""
+    pose = np.eye(4)
+    pose[2, 3] = k
+    return pose
+
+
+def test_a_coasting_tracks_box_is_carried_to_its_predicted_position():
+    """With the camera matrix, a parked car's box after four missed frames of a rig driving past
+    is where the car is now (within a pixel), not where it was last seen."""
+    tr = Tracker()
+    P = _kitti_P()
+    for k in range(6):
+        tr.update([boxed(-3.0, 20.0 - k)], 0.1 * k, _forward(k), P)
+    for k in range(6, 10):
+        tr.update([], 0.1 * k, _forward(k), P)
+    T = tr._T0_inv @ _forward(9)
+    pred = tr._predicted_boxes(T[:3, :3], T[:3, 3], P)
+    assert len(tr) == 1
+    np.testing.assert_allclose(pred[0], boxed(-3.0, 11.0).box_left, atol=1.0)
+    np.testing.assert_allclose(tr.box[0], boxed(-3.0, 15.0).box_left)      # the last box as seen ...
+    assert np.abs(tr.box[0] - boxed(-3.0, 11.0).box_left).max() > 20       # ... is far from the car now
+
+
+def test_a_depth_outlier_after_a_gap_keeps_the_id_with_the_camera_matrix():
+    """A parked car passed by the rig is missed for four frames and comes back with a stereo
+    depth 20 m too far: its image box matches the box carried to the track's predicted
+    position (depth-outlier stage), so that frame is published under the car's id; without the
+    camera matrix the last box seen, 5 m farther, overlaps too little and the frame is lost."""
+    def run(P):
+        tr, out = Tracker(), []
+        for k in range(16):
+            z = 30.0 - k
+            if 10 <= k <= 13:
+                dets = []
+            elif k == 14:
+                o = boxed(-3.0, z)
+                dets = [car(-3.0 * (z + 20.0) / z, z + 20.0)]             # same ray, 20 m too far
+                dets[0].box_left = o.box_left
+            else:
+                dets = [boxed(-3.0, z)]
+            out.append([(t.track_id, round(float(t.location[2]), 1)) for t in tr.update(dets, 0.1 * k, _forward(k), P)])
+        return out
+
+    with_cam, without = run(_kitti_P()), run(None)
+    assert with_cam[14] and with_cam[14][0][0] == with_cam[9][0][0]
+    assert abs(with_cam[14][0][1] - 16.0) < 1.5                              # the outlier's depth unused
+    assert without[14] == []
+    assert with_cam[15][0][0] == without[15][0][0] == with_cam[1][0][0]

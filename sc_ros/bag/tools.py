@@ -430,7 +430,7 @@ def process(in_path: str, out_path: str, detector, settings: BagSettings, copy_i
         ids = tracks = None
         if tracker is not None:
             summary["odometry"] = summary.get("odometry", 0) + (tracker.pose_at(st.stamp) is not None)
-            ids, tracks, state, objects = tracker.step(objects, st.stamp)
+            ids, tracks, state, objects = tracker.step(objects, st.stamp, camera=work.cameras[0].P_left)
             summary["tracks"] = summary.get("tracks", set()) | set(ids) - {""}
             writer.write(OUT_TRACKS, "visualization_msgs/msg/MarkerArray", t_log,
                          to_track_markers(state, header, 0.0, f))

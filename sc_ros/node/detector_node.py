@@ -520,7 +520,8 @@ class StereoCenterNetCore:
         tracks = None
         if self.p["tracking"]:
             ids, marks, tracks, objects = self.tracking.step(objects, _stamp_ns(header), bool(self.p["odom_topic"]),
-                                                             all_tracks=pubs["tracks"].get_subscription_count() > 0)
+                                                             all_tracks=pubs["tracks"].get_subscription_count() > 0,
+                                                             camera=camera.P_left)
         pubs["det3d"].publish(to_detection3d_array(objects, header, ids=ids))
         f.t_out = time.perf_counter()
         if tracks is not None:

@@ -149,16 +149,19 @@ class TrackingStage:
                 return None
             return self._poses[k]
 
-    def step(self, objects: list, stamp_ns: int, use_odometry: bool = True, all_tracks: bool = True):
+    def step(self, objects: list, stamp_ns: int, use_odometry: bool = True, all_tracks: bool = True,
+             camera: np.ndarray | None = None):
         """(ids, per-object (id, velocity) or None, confirmed tracks, published objects) for one
         frame; the confirmed tracks (coasting ones included: the ``~/tracks`` state) are None unless
-        ``all_tracks``. The published objects are ``objects`` with each confirmed-tracked one
-        carrying its track's class: with class groups a person's class is the track's (the class
-        of the largest summed score over its frames), not the one the detector happened to give
-        it in this frame, so ``detections_3d`` and the track state agree."""
+        ``all_tracks``. ``camera``: the left camera's 3x4 P of the frame (``Tracker.update``: box
+        overlaps against each track's predicted box), or None. The published objects are
+        ``objects`` with each confirmed-tracked one carrying its track's class: with class groups
+        a person's class is the track's (the class of the largest summed score over its frames),
+        not the one the detector happened to give it in this frame, so ``detections_3d`` and the
+        track state agree."""
         pose = self.pose_at(stamp_ns) if use_odometry else None
         with self._lock:
-            out = self.tracker.update(objects, stamp_ns * 1e-9, pose)
+            out = self.tracker.update(objects, stamp_ns * 1e-9, pose, camera)
             tracks: list[Track] | None = self.tracker.tracks(pose) if all_tracks else None
         by_obj = {id(t.detection): t for t in out}
         marks = [(str(by_obj[id(o)].track_id), by_obj[id(o)].velocity) if id(o) in by_obj else None for o in objects]

@@ -23,6 +23,7 @@ import numpy as np
 from sc_ros.data.kitti_label import KittiLabel
 from sc_ros.data.kitti_tracking import format_tracking_line, read_poses, read_track_file, rows_by_frame, write_text_file
 from sc_ros.geometry.box3d import ry_to_alpha
+from sc_ros.geometry.camera import parse_kitti_calib
 from sc_ros.track.tracker import (
     CLASS_PARAM_NAMES,
     Track,
@@ -45,14 +46,15 @@ def track_lines(frame: int, tracks: list[Track]) -> list[str]:
     return [format_tracking_line(frame, t.track_id, track_label(t), (t.velocity[0], t.velocity[2])) for t in tracks]
 
 
-def track_frames(frames: list[tuple[int, float, np.ndarray | None, list]], config: TrackerConfig | None = None
-                 ) -> list[str]:
-    """Run a fresh tracker over ``(frame index, stamp s, pose or None, detections)`` in order;
-    returns the result lines."""
+def track_frames(frames: list[tuple[int, float, np.ndarray | None, list]], config: TrackerConfig | None = None,
+                 camera: np.ndarray | None = None) -> list[str]:
+    """Run a fresh tracker over ``(frame index, stamp s, pose or None, detections)`` in order
+    (``camera``: the left 3x4 projection matrix of the sequence, or None); returns the result
+    lines."""
     tr = Tracker(config)
     lines: list[str] = []
     for f, stamp, pose, dets in frames:
-        lines += track_lines(f, tr.update(dets, stamp, pose))
+        lines += track_lines(f, tr.update(dets, stamp, pose, camera))
     return lines
 
 
@@ -85,6 +87,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, metavar="DIR", help="the KITTI tracking root they came from (times, poses)")
     p.add_argument("--out", required=True, metavar="DIR", help="where SSSS.txt track results are written")
     p.add_argument("--no-odometry", action="store_true", help="ignore the ego poses (track in the camera frame)")
+    p.add_argument("--no-camera", action="store_true",
+                   help="do not give the tracker the calib's P2 (box overlaps then use each track's last box "
+                        "as seen, not carried to its predicted position)")
     p.add_argument("--set", action="append", default=[], metavar="CLASS.name=value",
                    help="tracker threshold, e.g. Car.gate_m=3 or min_hits=3 (all classes); repeatable")
     p.add_argument("--class-groups", default=None, metavar="A+B,...",
@@ -118,8 +123,10 @@ def run(args: argparse.Namespace) -> int:
             times = np.loadtxt(tf, ndmin=1) if tf.is_file() else np.arange(n) / DEFAULT_FPS
             pf = root / "pose" / f"{seq}.txt"
             poses = read_poses(pf) if pf.is_file() and not args.no_odometry else None
+            cf = root / "calib" / f"{seq}.txt"
+            cam = None if args.no_camera or not cf.is_file() else np.asarray(parse_kitti_calib(cf)["P2"]).reshape(3, 4)
             lines = track_frames([(f, float(times[f]), None if poses is None else poses[f], dets.get(f, []))
-                                  for f in range(n)], cfg)
+                                  for f in range(n)], cfg, cam)
             n_tracks += len({ln.split()[1] for ln in lines})
             write_lines(Path(args.out) / f"{seq}.txt", lines)
     except (ValueError, KittiDataError, OSError) as e:
@@ -163,7 +170,7 @@ def detect_and_track(args: argparse.Namespace, detector_options: dict) -> int:
             pose = None if (s.poses is None or args.no_odometry) else s.poses[k]
             frames.append((f, float(s.times[k]), pose, objects))
             bar.update()
-        lines = track_frames(frames)
+        lines = track_frames(frames, camera=s.camera.P_left)
         write_lines(out / "detections" / f"{s.seq}.txt", det_lines)
         write_lines(out / f"{s.seq}.txt", lines)
         n_det += next_id - 1

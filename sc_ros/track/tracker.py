@@ -55,6 +55,14 @@ allowed), in three stages:
    stays right): it is matched (the track keeps its id and counts a hit) but its 3D position is
    not used in the filter.
 
+Boxes. With the left camera's projection matrix (``update(..., camera=P)``) every box-overlap
+term (association cost, recovery, depth outliers, duplicates, contested births) compares a
+detection with the track's *predicted* box: the last matched box's corners back-projected at
+the track's filtered depth, moved with the track's predicted ground-plane displacement and
+projected from the current camera (``_predicted_boxes``). Without it, the last box as it was
+seen: on a moving rig a near parked car's box slides by tens of pixels over a few missed
+frames.
+
 Measurement noise (stereo): the position error of a detection is an ellipse aligned with the
 viewing ray: ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range (the stereo law
 ``sigma_z = z^2 sigma_d / (f b)``, scaled from depth to range along the ray) and
@@ -363,6 +371,7 @@ class Tracker:
         self._next_id = 1
         self._ptab = None
         self._plain_gates = False
+        self._p_inv = None               # (camera matrix bytes, inverse of its 3x3 part)
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -378,6 +387,12 @@ class Tracker:
         self.dims = np.zeros((0, 3))
         self.score = np.zeros(0)
         self.box = np.zeros((0, 4))      # left-image box of the last matched detection, px
+        # With a camera matrix: the last box's corners (top-left, bottom-right) back-projected to
+        # the track's depth, tracking frame (T, 2, 3) m (NaN: none), and the track's (x, z) then,
+        # so that the box can be carried to where the filter predicts the object (_predicted_boxes)
+        self.box_pts = np.zeros((0, 2, 3))
+        self.box_ref = np.zeros((0, 2))
+        self._abox = self.box            # the boxes association compares with (this frame's)
         self.contested = np.zeros(0, bool)  # born overlapping a live track (contested_iou)
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
         self.class_score: list[dict[str, float]] = []   # summed detection score per class (published class)
@@ -409,6 +424,7 @@ class Tracker:
         self.misses, self.y, self.dims, self.score, self.vote = (self.misses[m], self.y[m], self.dims[m],
                                                                  self.score[m], self.vote[m])
         self.box, self.contested = self.box[m], self.contested[m]
+        self.box_pts, self.box_ref, self._abox = self.box_pts[m], self.box_ref[m], self._abox[m]
         self.cls = [c for c, k in zip(self.cls, m) if k]
         self.class_score = [c for c, k in zip(self.class_score, m) if k]
 
@@ -513,7 +529,7 @@ class Tracker:
             m = np.sqrt(m2) / gs
         else:
             m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0)
-        iou = _pair_iou(det.box[d], self.box[t])
+        iou = _pair_iou(det.box[d], self._abox[t])
         return _Pairs(d, t, par, np.sqrt(d2[d, t]) / det.gate[d], m, iou, par[:, _F["iou_weight"]] * (1.0 - iou),
                       self._plain_gates)
 
@@ -584,7 +600,7 @@ class Tracker:
             free_t = np.nonzero(self._untaken(det_track) & (self.hits >= self._min_hits(tpar))
                                 & (self.misses <= tpar[:, _F["box_max_misses"]]))[0]
             if len(free_t):
-                io = _box_iou(det.box[free_d], self.box[free_t])
+                io = _box_iou(det.box[free_d], self._abox[free_t])
                 ok = (io >= det.par[free_d, _F["outlier_iou"]][:, None]) & (
                     det.cls[free_d][:, None] == self._cls_idx[free_t][None])
                 r, k = self._assign(np.where(ok, 1.0 - io, np.inf))
@@ -660,6 +676,8 @@ class Tracker:
         self.y[ti] = b * self.y[ti] + a * det.loc[di, 1]
         self.score[t_all] = det.score[d_all]
         self.box[t_all] = det.box[d_all]
+        if self._abox is not self.box:
+            self._abox[t_all] = det.box[d_all]          # a track matched now is where its box is
         if det.votes is not None:
             for d, t in zip(d_all.tolist(), t_all.tolist()):
                 if det.votes[d] is not None:
@@ -691,12 +709,67 @@ class Tracker:
         ci = par[:, _F["contested_iou"]]
         nl = len(self.box)                                  # the live tracks, before the births
         if nl and np.any(ci > 0):
-            io = np.where(det.cls[new][:, None] == self._cls_idx[None, :nl], _box_iou(det.box[new], self.box), 0.0)
+            io = np.where(det.cls[new][:, None] == self._cls_idx[None, :nl], _box_iou(det.box[new], self._abox),
+                          0.0)
             cont = (ci > 0) & (io.max(axis=1) >= ci)
         else:
             cont = np.zeros(len(new), bool)
         self.contested = np.concatenate([self.contested, cont])
         self.box = np.concatenate([self.box, det.box[new]])
+        self.box_pts = np.concatenate([self.box_pts, np.full((len(new), 2, 3), np.nan)])
+        self.box_ref = np.concatenate([self.box_ref, np.zeros((len(new), 2))])
+        self._abox = np.concatenate([self._abox, det.box[new]])
+
+    def _anchor_boxes(self, idx: np.ndarray, Rc: np.ndarray, tc: np.ndarray, P: np.ndarray) -> None:
+        """Back-project the last boxes of tracks ``idx`` (matched this frame) at their filtered
+        depth: corners in the tracking frame and the track's (x, z) then (``box_pts``,
+        ``box_ref``). ``P`` (3, 4): the left camera's projection of camera-frame points (a
+        rectified camera: its third row is (0, 0, 1, t))."""
+        b = self.box[idx]
+        x = self.x[idx]
+        n = len(idx)
+        # camera depth of each track now: row 2 of R^T (p - t)
+        zc = (x[:, 0] - tc[0]) * Rc[0, 2] + (self.y[idx] - tc[1]) * Rc[1, 2] + (x[:, 1] - tc[2]) * Rc[2, 2]
+        w = (zc + P[2, 3])[:, None]
+        # P p + p4 = (u w, v w, w): p = P3^-1 ((u w, v w, w) - p4), then to the tracking frame
+        H = np.empty((n, 2, 3))
+        H[:, :, 0] = b[:, 0::2] * w                               # corners (x1, y1) and (x2, y2)
+        H[:, :, 1] = b[:, 1::2] * w
+        H[:, :, 2] = w
+        H -= P[:, 3]
+        key = P.tobytes()
+        if self._p_inv is None or self._p_inv[0] != key:
+            self._p_inv = (key, np.linalg.inv(P[:, :3]))
+        pts = (H.reshape(2 * n, 3) @ (Rc @ self._p_inv[1]).T + tc).reshape(n, 2, 3)
+        bad = (zc <= 0.5) | (b[:, 2] <= b[:, 0])
+        if bad.any():
+            pts[bad] = np.nan
+        self.box_pts[idx] = pts
+        self.box_ref[idx] = x[:, :2]
+
+    def _predicted_boxes(self, Rc: np.ndarray, tc: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """(T, 4) left-image boxes of the tracks where the filter predicts them now: each last box's
+        back-projected corners moved with the track's predicted ground-plane displacement since
+        that box, seen from this frame's camera (ego motion and the object's own motion both
+        move a box between frames, most of all near the camera and over a gap of missed frames).
+        Tracks without an anchor, or predicted behind the camera, keep their last box."""
+        out = self.box.copy()
+        n = len(out)
+        if not n:
+            return out
+        shift = self.x[:, :2] - self.box_ref                      # ground-plane (x, z) since the box
+        # P (R^T (p + s - t)) in one product: M = P3 R^T; M s adds M's x and z columns
+        M = P[:, :3] @ Rc.T
+        h = (self.box_pts.reshape(2 * n, 3) @ M.T).reshape(n, 2, 3)
+        h += (np.outer(shift[:, 0], M[:, 0]) + np.outer(shift[:, 1], M[:, 2]) + (P[:, 3] - M @ tc))[:, None, :]
+        uv = h[:, :, :2] / h[:, :, 2:3]
+        ok = (h[:, :, 2] > 0.5 + P[2, 3]).all(axis=1)            # NaN anchors compare False
+        if ok.all():
+            return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
+        if ok.any():
+            uv = uv[ok]
+            out[ok] = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
+        return out
 
     def _same_objects(self, objs: list) -> tuple[list, list[dict[str, float] | None] | None]:
         """Class groups (module doc): ``objs`` less the lower-scored of any two detections of one
@@ -740,9 +813,13 @@ class Tracker:
         return max(cs, key=lambda c: (cs[c], c == self.cls[k]))
 
     # ----------------------------------------------------------------- the step
-    def update(self, objects, stamp: float, pose: np.ndarray | None = None) -> list[Track]:
+    def update(self, objects, stamp: float, pose: np.ndarray | None = None, camera: np.ndarray | None = None
+               ) -> list[Track]:
         """Track one frame of detections at ``stamp`` seconds (``pose``: camera-to-world 4x4 or
-        None); returns the confirmed tracks matched in this frame."""
+        None); returns the confirmed tracks matched in this frame. ``camera``: the left camera's
+        3x4 projection matrix P (pixels of the detections' ``box_left``; KITTI's P2), if known:
+        then the box-overlap terms compare a detection with the track's box carried to where the
+        filter predicts it (``_predicted_boxes``), not with its last box as it was seen."""
         stamp = float(stamp)
         posed = pose is not None
         if self.last_stamp is not None and (stamp < self.last_stamp or posed != self._posed):
@@ -769,6 +846,12 @@ class Tracker:
         # Predict every track to this stamp.
         if len(self) and dt > 0:
             self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
+        Pcam = None
+        if camera is not None:
+            Pcam = np.asarray(camera, np.float64).reshape(3, 4)
+            if not (np.isfinite(Pcam).all() and Pcam[0, 0] > 0 and Pcam[1, 1] > 0):
+                raise ValueError("camera must be a finite 3x4 projection matrix with fx, fy > 0")
+        self._abox = self._predicted_boxes(Rc, tc, Pcam) if Pcam is not None else self.box
         det = self._detections(objs, names, cidx, tab, Rc, tc)
         det.votes = votes
         n, nt = len(det.objs), len(self)
@@ -804,6 +887,8 @@ class Tracker:
             self._birth(det, new)
             track_det = np.concatenate([track_det, new])
             conf = self.hits >= self._min_hits(tab[self._cls_idx])
+        if Pcam is not None:
+            self._anchor_boxes(np.nonzero(track_det >= 0)[0], Rc, tc, Pcam)
         idx = np.nonzero(conf & (track_det >= 0))[0]
         return self._tracks(idx, Rc, tc, conf, [det.objs[j] for j in track_det[idx].tolist()], matched=True)
 
