@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "eval-tracking": ("sc_ros.eval.tracking_cli", "HOTA / CLEAR MOT (TrackEval) and velocity errors of tracks"),
     "train": ("sc_ros.train.loop", "train Stereo CenterNet from a config file"),
     "train-refiner": ("sc_ros.train.refiner", "train the dimension refiner of a checkpoint on a KITTI-layout folder"),
+    "average": ("sc_ros.train.average", "weighted mean of the weights of several checkpoints of one network"),
     "export": ("sc_ros.model.export", "export the network to ONNX"),
     "detect": ("sc_ros.pipeline.detect_cli", "run the detector over a KITTI-layout folder"),
     "eval-rigs": ("sc_ros.pipeline.eval_rigs", "render frames through several stereo rigs, detect, score per rig"),
