@@ -127,6 +127,8 @@
     track_car_box_max_misses: 5
     # Car detections scored lower are not tracked (published without an id).
     track_car_detection_min_score: 0.0
+    # With the camera matrix, box overlaps use a Car track's box carried to its predicted position once it has missed this many frames (0 = always).
+    track_car_predict_box_misses: 2
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
@@ -161,6 +163,8 @@
     track_pedestrian_box_max_misses: 5
     # Pedestrian detections scored lower are not tracked (published without an id).
     track_pedestrian_detection_min_score: 0.25
+    # With the camera matrix, box overlaps use a Pedestrian track's box carried to its predicted position once it has missed this many frames (0 = always).
+    track_pedestrian_predict_box_misses: 2
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
@@ -195,3 +199,5 @@
     track_cyclist_box_max_misses: 5
     # Cyclist detections scored lower are not tracked (published without an id).
     track_cyclist_detection_min_score: 0.25
+    # With the camera matrix, box overlaps use a Cyclist track's box carried to its predicted position once it has missed this many frames (0 = always).
+    track_cyclist_predict_box_misses: 2

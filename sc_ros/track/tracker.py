@@ -57,11 +57,12 @@ allowed), in three stages:
 
 Boxes. With the left camera's projection matrix (``update(..., camera=P)``) every box-overlap
 term (association cost, recovery, depth outliers, duplicates, contested births) compares a
-detection with the track's *predicted* box: the last matched box's corners back-projected at
-the track's filtered depth, moved with the track's predicted ground-plane displacement and
-projected from the current camera (``_predicted_boxes``). Without it, the last box as it was
-seen: on a moving rig a near parked car's box slides by tens of pixels over a few missed
-frames.
+detection with the track's *predicted* box once the track has missed ``predict_box_misses``
+frames (default 2): the last matched box's corners back-projected at the track's filtered
+depth, moved with the track's predicted ground-plane displacement and projected from the
+current camera (``_predicted_boxes``). Otherwise, and without the camera matrix, the last box
+as it was seen: on a moving rig a near parked car's box slides by tens of pixels over a few
+missed frames.
 
 Measurement noise (stereo): the position error of a detection is an ellipse aligned with the
 viewing ray: ``sigma_depth_m + sigma_depth_per_m2 * z^2`` in range (the stereo law
@@ -93,9 +94,10 @@ Scores: a detection scored below its class's ``detection_min_score`` (or the con
 ``min_score``, whichever is higher) is not tracked; the detector still publishes it, without an
 id. Default 0 for cars and 0.25 for pedestrians and cyclists: under the detector's defaults
 (score threshold 0.25, ``unrefined_score_factor`` 0.7) that leaves out the people the dense
-alignment did not refine whose raw score is below 0.36, which on the tuning drives (seed 2120,
-10 x 100 frames) were mostly false detections that made short tracks: Pedestrian HOTA 32.3 ->
-34.9, Cyclist 14.6 -> 24.9, Car unchanged (README.md, "Tracking").
+alignment did not refine whose raw score is below 0.36, which on the tuning drives (seeds 2120
+and 2122, 10 x 100 frames each) were mostly false detections that made short tracks: Pedestrian
+HOTA 32.3 -> 34.9 and 35.3 -> 36.6, Cyclist 14.6 -> 24.9 and 30.3 -> 34.3, Car unchanged
+(README.md, "Tracking").
 
 Time: ``stamp`` is in seconds. A stamp earlier than the previous one (a bag looped, a replay
 restarted) resets every track; so does a change between posed and unposed frames.
@@ -165,6 +167,7 @@ class ClassParams:
     contested_min_hits: int = 3          # ... is confirmed on this many matched frames instead of min_hits
     box_max_misses: int = 5              # stages 2 and 3 (box overlap) take tracks missed at most this many frames
     detection_min_score: float = 0.0     # detections of this class scored lower are not tracked (0..1)
+    predict_box_misses: int = 2          # with the camera matrix: predicted boxes for tracks missed this many frames
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(),
@@ -747,12 +750,18 @@ class Tracker:
         self.box_pts[idx] = pts
         self.box_ref[idx] = x[:, :2]
 
-    def _predicted_boxes(self, Rc: np.ndarray, tc: np.ndarray, P: np.ndarray) -> np.ndarray:
+    def _predicted_boxes(self, Rc: np.ndarray, tc: np.ndarray, P: np.ndarray, tpar: np.ndarray | None = None
+                         ) -> np.ndarray:
         """(T, 4) left-image boxes of the tracks where the filter predicts them now: each last box's
         back-projected corners moved with the track's predicted ground-plane displacement since
         that box, seen from this frame's camera (ego motion and the object's own motion both
-        move a box between frames, most of all near the camera and over a gap of missed frames).
-        Tracks without an anchor, or predicted behind the camera, keep their last box."""
+        move a box between frames, most of all near the camera and over a gap of missed frames),
+        for tracks missed ``predict_box_misses`` frames or more (``tpar``: their parameter rows;
+        None: every track).
+        The others keep their last box: one or two frames old it is closer to the object than a
+        prediction whose scale carries the stereo depth noise (Car HOTA the same, pedestrian ID
+        switches -20 % on the two tuning seeds against predicting every box). So do tracks
+        without an anchor or predicted behind the camera."""
         out = self.box.copy()
         n = len(out)
         if not n:
@@ -764,6 +773,8 @@ class Tracker:
         h += (np.outer(shift[:, 0], M[:, 0]) + np.outer(shift[:, 1], M[:, 2]) + (P[:, 3] - M @ tc))[:, None, :]
         uv = h[:, :, :2] / h[:, :, 2:3]
         ok = (h[:, :, 2] > 0.5 + P[2, 3]).all(axis=1)            # NaN anchors compare False
+        if tpar is not None:
+            ok &= self.misses >= tpar[:, _F["predict_box_misses"]]
         if ok.all():
             return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
         if ok.any():
@@ -851,7 +862,7 @@ class Tracker:
             Pcam = np.asarray(camera, np.float64).reshape(3, 4)
             if not (np.isfinite(Pcam).all() and Pcam[0, 0] > 0 and Pcam[1, 1] > 0):
                 raise ValueError("camera must be a finite 3x4 projection matrix with fx, fy > 0")
-        self._abox = self._predicted_boxes(Rc, tc, Pcam) if Pcam is not None else self.box
+        self._abox = self._predicted_boxes(Rc, tc, Pcam, tpar) if Pcam is not None else self.box
         det = self._detections(objs, names, cidx, tab, Rc, tc)
         det.votes = votes
         n, nt = len(det.objs), len(self)
