@@ -127,6 +127,8 @@
     track_car_box_max_misses: 5
     # Car detections scored lower are not tracked (published without an id).
     track_car_detection_min_score: 0.0
+    # Car association (1st stage): pairs whose left boxes overlap by less 2D IoU are not allowed (0 = off).
+    track_car_min_iou: 0.2
     # With the camera matrix, box overlaps use a Car track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_car_predict_box_misses: 2
     # Matched frames before a Pedestrian track is confirmed and published (birth).
@@ -163,6 +165,8 @@
     track_pedestrian_box_max_misses: 5
     # Pedestrian detections scored lower are not tracked (published without an id).
     track_pedestrian_detection_min_score: 0.25
+    # Pedestrian association (1st stage): pairs whose left boxes overlap by less 2D IoU are not allowed (0 = off).
+    track_pedestrian_min_iou: 0.0
     # With the camera matrix, box overlaps use a Pedestrian track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_pedestrian_predict_box_misses: 2
     # Matched frames before a Cyclist track is confirmed and published (birth).
@@ -199,5 +203,7 @@
     track_cyclist_box_max_misses: 5
     # Cyclist detections scored lower are not tracked (published without an id).
     track_cyclist_detection_min_score: 0.25
+    # Cyclist association (1st stage): pairs whose left boxes overlap by less 2D IoU are not allowed (0 = off).
+    track_cyclist_min_iou: 0.0
     # With the camera matrix, box overlaps use a Cyclist track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_cyclist_predict_box_misses: 2

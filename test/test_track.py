@@ -509,3 +509,25 @@ def test_a_depth_outlier_after_a_gap_keeps_the_id_with_the_camera_matrix():
     assert abs(with_cam[14][0][1] - 16.0) < 1.5                              # the outlier's depth unused
     assert without[14] == []
     assert with_cam[15][0][0] == without[15][0][0] == with_cam[1][0][0]
+
+
+def test_a_car_detection_whose_box_misses_the_tracks_box_is_another_car():
+    """``min_iou`` (cars 0.2): a detection at the tracked car's stereo position whose left box
+    lies beside the track's (IoU 0) is not matched to it, so the track is not published that
+    frame; with ``min_iou`` 0 the 3D gate alone lets it through. Detections without boxes are
+    not held to it."""
+    def run(cfg, with_boxes=True):
+        tr, out = Tracker(cfg), []
+        for k in range(8):
+            o = boxed(0.0, 20.0) if with_boxes else car(0.0, 20.0)
+            if k == 6 and with_boxes:
+                o = boxed(0.1, 20.2)
+                o.box_left = o.box_left + np.array([90.0, 0.0, 90.0, 0.0])     # one box width beside
+            out.append([t.track_id for t in tr.update([o], 0.1 * k)])
+        return out
+
+    assert run(TrackerConfig())[6] == [] and run(TrackerConfig())[7] == run(TrackerConfig())[5]
+    off = TrackerConfig()
+    off.set("Car", "min_iou", 0.0)
+    assert run(off)[6] == run(off)[5] != []
+    assert all(f == [1] for f in run(TrackerConfig(), with_boxes=False)[1:])

@@ -29,13 +29,15 @@ def _configs() -> dict[str, TrackerConfig]:
                              ("Cyclist", "recover_iou", 0.0), ("Car", "tentative_max_misses", 1),
                              ("Van", "merge_iou", 0.0), ("Pedestrian", "contested_iou", 0.0),
                              ("Cyclist", "outlier_iou", 0.0), ("Car", "flip_vote_decay", 0.0),
-                             ("Car", "min_hits", 3)]:
+                             ("Car", "min_hits", 3), ("*", "min_iou", 0.0)]:
         b.set(cls, name, value)
-    # "default" and "grouped" track people of any score, as recorded before the per-class floors
-    # (detection_min_score, tested in test_track.py); "switched"'s min_score 0.3 is above them
+    # "default" and "grouped" track people of any score and pair boxes of any overlap, as recorded
+    # before the per-class floors (detection_min_score) and min_iou (both tested in test_track.py);
+    # "switched"'s min_score 0.3 is above the floors (and its min_iou is 0 too)
     default, grouped = TrackerConfig(class_groups=()), TrackerConfig()
     for cfg in (default, grouped):
         cfg.set("*", "detection_min_score", 0.0)
+        cfg.set("*", "min_iou", 0.0)
     return {"default": default, "switched": b, "grouped": grouped}
 
 

@@ -65,6 +65,8 @@ TRACK_PARAM_SPECS = (
                    "(recovery and depth-outlier stages)"),
     TrackParamSpec("detection_min_score", (0.0, 1.0), "{cls} detections scored lower are not tracked (published "
                    "without an id)"),
+    TrackParamSpec("min_iou", (0.0, 1.0), "{cls} association (1st stage): pairs whose left boxes overlap by less "
+                   "2D IoU are not allowed (0 = off)"),
     TrackParamSpec("predict_box_misses", (0, 100), "with the camera matrix, box overlaps use a {cls} track's box "
                    "carried to its predicted position once it has missed this many frames (0 = always)"),
 )

@@ -37,7 +37,10 @@ allowed), in three stages:
    camera z, because stereo depth error grows with it), and (``gate_sigma`` > 0) on the
    Mahalanobis distance, at ``gate_sigma`` innovation standard deviations (``S = P_xz + R_xz``: a
    young or coasting track, whose velocity is uncertain, gets a wide gate, a settled one a tight
-   gate). The cost of a gated pair is that Mahalanobis distance over ``gate_sigma`` (the metric
+   gate), and (``min_iou`` > 0, cars by default: 0.2) on the overlap of the two left-image boxes
+   (a detection whose box overlaps a car track's by less is another car, however close its
+   stereo position: cars one behind the other in a lane or a parked row). The cost of a gated
+   pair is that Mahalanobis distance over ``gate_sigma`` (the metric
    distance over the gate where ``gate_sigma`` = 0) plus ``iou_weight * (1 - IoU)`` of the
    detection's left-image box with the track's last matched box (the image plane separates
    neighbours that stereo depth noise, mostly along the viewing ray, does not: parked rows); the
@@ -155,6 +158,7 @@ class ClassParams:
     max_misses: int = 10                 # consecutive missed frames a confirmed track survives (death)
     gate_sigma: float = 5.0              # also gate on the Mahalanobis distance, in innovation stds (0 = off)
     iou_weight: float = 1.0              # weight of (1 - 2D IoU with the track's last left box) in the cost
+    min_iou: float = 0.0                 # 1st stage: pairs whose two boxes overlap less are not allowed (0 = off)
     dims_alpha: float = 0.25             # weight of a new measurement in the dims / height average
     flip_vote_decay: float = 0.8         # memory of the yaw-direction vote (0 = last frame only)
     tentative_max_misses: int = 0        # consecutive missed frames a tentative track survives
@@ -170,7 +174,7 @@ class ClassParams:
     predict_box_misses: int = 2          # with the camera matrix: predicted boxes for tracks missed this many frames
 
 DEFAULT_CLASS_PARAMS = {
-    "Car": ClassParams(),
+    "Car": ClassParams(min_iou=0.2),
     "Pedestrian": ClassParams(q_pos=0.5, q_yaw=4.0, sigma_lateral_m=0.15, sigma_yaw_rad=0.5, init_vel_sigma_mps=2.0,
                               init_yaw_rate_sigma=1.0, gate_m=1.5, gate_per_m=0.05, detection_min_score=0.25),
     "Cyclist": ClassParams(q_pos=0.8, q_yaw=2.0, sigma_lateral_m=0.2, sigma_yaw_rad=0.3, init_vel_sigma_mps=5.0,
@@ -344,6 +348,7 @@ class _Pairs:
     iou: np.ndarray
     box_cost: np.ndarray
     mahalanobis: bool = False               # every pair's class has gate_sigma > 0
+    boxed: np.ndarray | None = None         # both boxes of the pair are known (else min_iou does not apply)
     _widened: np.ndarray | None = None
 
     def cost(self, widen: bool) -> np.ndarray:
@@ -357,6 +362,8 @@ class _Pairs:
             sc = self.par[:, _F["recover_gate_scale"]]
             m, dg = m / sc, dg / sc
         ok = (dg <= 1.0) & (m <= 1.0)
+        if not widen and self.boxed is not None:
+            ok &= (self.iou >= self.par[:, _F["min_iou"]]) | ~self.boxed
         dist = m if self.mahalanobis else np.where(self.par[:, _F["gate_sigma"]] > 0, m, dg)
         cost = np.where(ok, dist + self.box_cost, np.inf)
         if widen:
@@ -503,11 +510,14 @@ class Tracker:
         gate = par[:, _F["gate_m"]] + par[:, _F["gate_per_m"]] * np.maximum(loc_cam[:, 2], 0.0)
         return _Detections(objs, names, cls, par, loc, z, box, score, dims, R, gate)
 
-    def _pairs(self, det: _Detections) -> _Pairs:
+    def _pairs(self, det: _Detections, predicted: bool = False) -> _Pairs:
         """The detection-track pairs that some stage's gates may let through (same class, within
         the metric gate widened by ``recover_gate_scale`` where that widens it) and their terms:
         every other pair is forbidden in every gated stage, so the costs are computed for a few
-        pairs per detection instead of all D x T (the terms of a pair are the same expressions)."""
+        pairs per detection instead of all D x T (the terms of a pair are the same expressions).
+        ``min_iou`` holds for pairs whose two boxes are known and whose track box is current: the
+        previous frame's, or any with the camera matrix (``predicted``: boxes carried forward); a
+        box left behind by missed frames without it no longer shows where the object is."""
         r0 = det.z[:, 0][:, None] - self.x[:, 0]
         r1 = det.z[:, 1][:, None] - self.x[:, 1]
         d2 = r0 * r0 + r1 * r1
@@ -533,8 +543,14 @@ class Tracker:
         else:
             m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0)
         iou = _pair_iou(det.box[d], self._abox[t])
+        boxed = None
+        if (par[:, _F["min_iou"]] > 0).any():
+            db, tb = det.box[d], self._abox[t]
+            boxed = ((db[:, 2] > db[:, 0]) & (db[:, 3] > db[:, 1]) & (tb[:, 2] > tb[:, 0]) & (tb[:, 3] > tb[:, 1]))
+            if not predicted:
+                boxed &= self.misses[t] == 0
         return _Pairs(d, t, par, np.sqrt(d2[d, t]) / det.gate[d], m, iou, par[:, _F["iou_weight"]] * (1.0 - iou),
-                      self._plain_gates)
+                      self._plain_gates, boxed)
 
     @staticmethod
     def _assign_pairs(shape: tuple[int, int], r: np.ndarray, k: np.ndarray, cost: np.ndarray):
@@ -870,7 +886,7 @@ class Tracker:
         dup = np.zeros(nt, bool)
         n_matched = 0                               # tracks matched to a detection
         if n and nt:
-            pairs = self._pairs(det)
+            pairs = self._pairs(det, Pcam is not None)
             det_track, box_only, n_matched = self._associate(det, pairs, tpar)
             if n_matched < nt:                      # else no track is left to be a duplicate
                 dup = self._duplicates(det, pairs, det_track)
