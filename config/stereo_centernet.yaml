@@ -128,7 +128,7 @@
     # Car detections scored lower are not tracked (published without an id).
     track_car_detection_min_score: 0.0
     # Car association (1st stage): pairs whose left boxes overlap by less 2D IoU are not allowed (0 = off).
-    track_car_min_iou: 0.2
+    track_car_min_iou: 0.3
     # With the camera matrix, box overlaps use a Car track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_car_predict_box_misses: 2
     # Matched frames before a Pedestrian track is confirmed and published (birth).

@@ -512,7 +512,7 @@ def test_a_depth_outlier_after_a_gap_keeps_the_id_with_the_camera_matrix():
 
 
 def test_a_car_detection_whose_box_misses_the_tracks_box_is_another_car():
-    """``min_iou`` (cars 0.2): a detection at the tracked car's stereo position whose left box
+    """``min_iou`` (cars 0.3): a detection at the tracked car's stereo position whose left box
     lies beside the track's (IoU 0) is not matched to it, so the track is not published that
     frame; with ``min_iou`` 0 the 3D gate alone lets it through. Detections without boxes are
     not held to it."""

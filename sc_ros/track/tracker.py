@@ -37,7 +37,7 @@ allowed), in three stages:
    camera z, because stereo depth error grows with it), and (``gate_sigma`` > 0) on the
    Mahalanobis distance, at ``gate_sigma`` innovation standard deviations (``S = P_xz + R_xz``: a
    young or coasting track, whose velocity is uncertain, gets a wide gate, a settled one a tight
-   gate), and (``min_iou`` > 0, cars by default: 0.2) on the overlap of the two left-image boxes
+   gate), and (``min_iou`` > 0, cars by default: 0.3) on the overlap of the two left-image boxes
    (a detection whose box overlaps a car track's by less is another car, however close its
    stereo position: cars one behind the other in a lane or a parked row). The cost of a gated
    pair is that Mahalanobis distance over ``gate_sigma`` (the metric
@@ -174,7 +174,7 @@ class ClassParams:
     predict_box_misses: int = 2          # with the camera matrix: predicted boxes for tracks missed this many frames
 
 DEFAULT_CLASS_PARAMS = {
-    "Car": ClassParams(min_iou=0.2),
+    "Car": ClassParams(min_iou=0.3),
     "Pedestrian": ClassParams(q_pos=0.5, q_yaw=4.0, sigma_lateral_m=0.15, sigma_yaw_rad=0.5, init_vel_sigma_mps=2.0,
                               init_yaw_rate_sigma=1.0, gate_m=1.5, gate_per_m=0.05, detection_min_score=0.25),
     "Cyclist": ClassParams(q_pos=0.8, q_yaw=2.0, sigma_lateral_m=0.2, sigma_yaw_rad=0.3, init_vel_sigma_mps=5.0,
