@@ -1,7 +1,9 @@
 """Tracker cost per frame (sc_ros/track), one thread.
 
 - ``track.ms_per_frame_50_objects``: ``Tracker.update`` on a steady scene of 50 objects (30 cars,
-  15 pedestrians, 5 cyclists, each moving at constant velocity, 0.1-0.3 m position noise, 10 Hz,
+  15 pedestrians, 5 cyclists, 15-70 m ahead, traffic moving with the rig at its 10 m/s within
+  +-0.4 m/s, so every object stays in front of the camera for the whole run; 0.1-0.3 m position
+  noise, 10 Hz,
   with ego poses and the camera matrix, each detection with its left-image box: the node's path),
   median over 200 frames after 20 frames of warm-up (all tracks confirmed, every detection
   matched). Baseline: the same frames at 10 objects (how the
@@ -35,10 +37,13 @@ def _box(c: str, x: float, z: float) -> np.ndarray:
 def _scene(n: int, rng: np.random.Generator):
     cls = CLASSES[:n] if n <= len(CLASSES) else CLASSES * (n // len(CLASSES) + 1)
     cls = cls[:n]
-    # objects on a 5 m grid (no two within the gate of each other), 5-60 m ahead
+    # objects on a 5 m grid (no two within the gate of each other), 15-70 m ahead, moving with the
+    # rig (10 m/s along z) within +-0.4 m/s: over 22 s none comes closer than 6 m or passes it
+    # (before 2026-12-22 they stood still and were all behind the camera after 6 s, which only a
+    # tracker without image boxes did not notice)
     cells = rng.choice(12 * 12, size=n, replace=False)
-    pos = np.stack([(cells % 12) * 5.0 - 27.5, (cells // 12) * 5.0 + 5.0], axis=1)
-    vel = rng.uniform(-1.0, 1.0, (n, 2)) * np.array([[1.0 if c != "Car" else 3.0] for c in cls])
+    pos = np.stack([(cells % 12) * 5.0 - 27.5, (cells // 12) * 5.0 + 15.0], axis=1)
+    vel = rng.uniform(-0.4, 0.4, (n, 2)) + np.array([0.0, 10.0])
     return cls, pos, vel
 
 
