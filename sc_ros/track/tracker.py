@@ -542,10 +542,10 @@ class Tracker:
             m = np.sqrt(m2) / gs
         else:
             m = np.where(gs > 0, np.sqrt(m2) / np.where(gs > 0, gs, 1.0), 0.0)
-        iou = _pair_iou(det.box[d], self._abox[t])
+        db, tb = det.box[d], self._abox[t]
+        iou = _pair_iou(db, tb)
         boxed = None
         if (par[:, _F["min_iou"]] > 0).any():
-            db, tb = det.box[d], self._abox[t]
             boxed = ((db[:, 2] > db[:, 0]) & (db[:, 3] > db[:, 1]) & (tb[:, 2] > tb[:, 0]) & (tb[:, 3] > tb[:, 1]))
             if not predicted:
                 boxed &= self.misses[t] == 0
@@ -778,10 +778,9 @@ class Tracker:
         prediction whose scale carries the stereo depth noise (Car HOTA the same, pedestrian ID
         switches -20 % on the two tuning seeds against predicting every box). So do tracks
         without an anchor or predicted behind the camera."""
-        out = self.box.copy()
-        n = len(out)
+        n = len(self.box)
         if not n:
-            return out
+            return self.box.copy()
         shift = self.x[:, :2] - self.box_ref                      # ground-plane (x, z) since the box
         # P (R^T (p + s - t)) in one product: M = P3 R^T; M s adds M's x and z columns
         M = P[:, :3] @ Rc.T
@@ -793,6 +792,7 @@ class Tracker:
             ok &= self.misses >= tpar[:, _F["predict_box_misses"]]
         if ok.all():
             return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
+        out = self.box.copy()
         if ok.any():
             uv = uv[ok]
             out[ok] = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
