@@ -51,6 +51,8 @@
     align_window_min_m: 1.0
     # Alignment coarse disparity step in pixels.
     align_search_step_px: 0.75
+    # Alignment pixels of all objects of a frame together (each object at most 2000; over the budget each keeps its pixels of strongest gradient).
+    align_pixel_budget: 12000
     # Drop objects whose box solve leaves an RMS reprojection residual above this (pixels; scaled up for boxes taller than 100 px).
     solve_max_residual_px: 20.0
     # Classes to publish; names the model does not have are ignored (with a warning unless default).

@@ -269,6 +269,23 @@ def test_unrefined_detections_publish_a_lower_score(detector, frames):
     assert n_ref > 0 and n_unref > 0            # both kinds occur on these frames
 
 
+
+def test_the_alignment_pixel_budget_reaches_the_alignment(detector, frames):
+    """``align_pixel_budget`` is the alignment's frame budget: a budget of 100 pixels (each object
+    keeps its strongest-gradient 30, the alignment's minimum) moves refined depths; bad values are
+    refused with the option's name."""
+    f = frames[3]
+    try:
+        full, thin = _detect_under(detector, f, dict(align_pixel_budget=12000), dict(align_pixel_budget=100))
+    finally:
+        detector.set_options(align_pixel_budget=12000)
+    assert len(full) == len(thin) and any(o.refined for o in full)
+    moved = [abs(a.location[2] - b.location[2]) for a, b in zip(full, thin) if a.refined and b.refined]
+    assert max(moved) > 1e-3
+    for bad in (50, 2.5, True):
+        with pytest.raises(ValueError, match="align_pixel_budget"):
+            detector.set_options(align_pixel_budget=bad)
+
 # Frames of SEED (KITTI rig) that hold easy pedestrians and cyclists (listed in models/README.md):
 # 22 pedestrians and 10 cyclists, occlusion <= 1, truncation <= 0.3, >= 25 px tall.
 VRU_FRAMES = (1, 3, 4, 14, 16, 17, 21, 26, 31, 32, 33, 37)

@@ -13,7 +13,8 @@ For every object the occlusion screening marks visible:
    The grid is dense (at most ``max_pixels`` = 2000 per object: on the synthetic val set a
    300-pixel grid loses 6 AP_3D, ``models/README.md``); a frame whose objects together exceed
    ``pixel_budget`` keeps each object's pixels of strongest horizontal gradient, so the
-   frame's time stays bounded (20 objects: 250 each; 2 objects keep all 2000).
+   frame's time stays bounded (default 12000: 6 objects keep all 2000, 20 objects 600 each;
+   the former 5000 cost Car AP_3D@0.7 on a 300-frame tuning set, models/README.md, session 17).
 2. **Per-pixel depth offsets**: each pixel's ray is intersected with the two vertical faces
    of the current 3D box that meet at the vertex nearest the camera (the visible faces); the
    entry point is the farther of the two plane hits (slab rule for a convex box). A pixel
@@ -147,7 +148,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 window_fraction: float = 0.15, window_min_m: float = 1.0, max_widenings: int = 2,
                 coarse_step_px: float = 0.75, max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
-                mask_occluders: bool = True, pixel_budget: int = 5000,
+                mask_occluders: bool = True, pixel_budget: int = 12000,
                 surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None,
                 occluders: np.ndarray | None = None) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).

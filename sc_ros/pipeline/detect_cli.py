@@ -39,6 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="alignment depth window half-width as a fraction of the solved depth (default 0.15)")
     p.add_argument("--align-window-min-m", type=float, default=None, metavar="M",
                    help="smallest alignment depth window half-width in metres (default 1.0)")
+    p.add_argument("--align-pixel-budget", type=int, default=None, metavar="N",
+                   help="alignment pixels of all objects of a frame together (default 12000)")
     p.add_argument("--solve-max-residual-px", type=float, default=None, metavar="PX",
                    help="drop objects whose box solve leaves an RMS residual above PX pixels (default 20; "
                         "scaled up for boxes over 100 px tall)")
@@ -84,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
     for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
-              "align_window_fraction", "align_window_min_m", "solve_max_residual_px", "max_input_pixels"):
+              "align_window_fraction", "align_window_min_m", "align_pixel_budget", "solve_max_residual_px",
+              "max_input_pixels"):
         if getattr(args, k) is not None:
             opts[k] = getattr(args, k)
     if args.track:

@@ -45,6 +45,8 @@ Stages (timed in ``last_timing``, milliseconds):
    (visible objects only, the paper's method), ``all`` or ``none``, over a metric depth window
    (``align_window_fraction`` of the depth, at least ``align_window_min_m``) widened on an edge
    minimum; objects still on an edge stay unrefined (``align_edge_unrefined`` counts them).
+   ``align_pixel_budget`` bounds the pixels of all objects of a frame together (each object at
+   most 2000, ``geometry.align`` step 1), so a crowded frame's alignment time stays bounded.
 7. score: with alignment on, a detection it did not refine (screened as occluded, its best on a
    window edge, too few pixels) keeps the solve's coarser 3D box, so its published score is the
    centre score times ``unrefined_score_factor`` (default 0.7; 1 = the plain centre score). Not
@@ -86,6 +88,7 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 # chosen from the shipped model's residuals, geometry.solver).
 SOLVE_MAX_RESIDUAL_PX = 20.0
 UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
+ALIGN_PIXEL_BUDGET = 12000        # module doc, step 6; geometry.align's default (models/README.md, session 17)
 
 
 def parse_class_scores(value) -> dict[str, float]:
@@ -173,7 +176,8 @@ class StereoDetector:
     0.1), ``max_detections`` (top-K), ``dense_alignment`` (none | all | screened),
     ``align_window_fraction`` / ``align_window_min_m`` (the alignment's depth window: the solved
     depth +- max(fraction * z, min) metres, widened on an edge minimum; ``geometry.align`` step 4),
-    ``align_search_step_px`` (the coarse disparity step, pixels), ``solve_max_residual_px`` (the
+    ``align_search_step_px`` (the coarse disparity step, pixels), ``align_pixel_budget`` (pixels of
+    all aligned objects of a frame together, module doc step 6), ``solve_max_residual_px`` (the
     solve's residual gate, RMS pixels: objects above it are dropped), ``keypoint_strategy`` (four | one | none |
     all_vertices, module doc; default the checkpoint's), ``orientation`` (solve | network,
     module doc), ``dims_refiner`` (bool: apply the checkpoint's dimension refiner, if it has
@@ -222,7 +226,8 @@ class StereoDetector:
         self.options = {
             "score_threshold": cfg.center_threshold, "keypoint_threshold": cfg.vertex_threshold,
             "max_detections": cfg.max_objects, "dense_alignment": "screened", "align_window_fraction": 0.15,
-            "align_window_min_m": 1.0, "align_search_step_px": 0.75, "keypoint_strategy": cfg.keypoints,
+            "align_window_min_m": 1.0, "align_search_step_px": 0.75, "align_pixel_budget": ALIGN_PIXEL_BUDGET,
+            "keypoint_strategy": cfg.keypoints,
             "orientation": "network", "dims_refiner": True, "solve_max_residual_px": SOLVE_MAX_RESIDUAL_PX,
             "max_input_pixels": DEFAULT_MAX_INPUT_PIXELS,
             # only detections this confident hide others (screening, alignment mask and budget)
@@ -255,6 +260,8 @@ class StereoDetector:
                 v = parse_class_scores(v) if v != "" else dict(self.cfg.class_thresholds)
             if k == "max_input_pixels" and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
+            if k == "align_pixel_budget" and (isinstance(v, bool) or not isinstance(v, int) or v < 100):
+                raise ValueError(f"align_pixel_budget must be an integer >= 100 (pixels), got {v!r}")
             if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor") and (
                     isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
                 raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
@@ -449,6 +456,7 @@ class StereoDetector:
                               window_fraction=float(self.options["align_window_fraction"]),
                               window_min_m=float(self.options["align_window_min_m"]),
                               coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64,
+                              pixel_budget=int(self.options["align_pixel_budget"]),
                               surfaces=[surface_for(self.cfg.class_names[int(c)]) for c in d.class_ids[idx]],
                               occluders=confident[idx])
             loc = loc.copy()

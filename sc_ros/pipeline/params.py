@@ -12,6 +12,7 @@ from typing import Any
 from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.detector import (
     ALIGN_MODES,
+    ALIGN_PIXEL_BUDGET,
     KEYPOINT_STRATEGIES,
     ORIENTATION_MODES,
     SOLVE_MAX_RESIDUAL_PX,
@@ -71,6 +72,9 @@ PARAMS: tuple[Param, ...] = (
           range=(0.0, 1.0)),
     Param("align_window_min_m", 1.0, "Smallest alignment depth window half-width in metres.", range=(0.1, 50.0)),
     Param("align_search_step_px", 0.75, "Alignment coarse disparity step in pixels.", range=(0.05, 5.0)),
+    Param("align_pixel_budget", ALIGN_PIXEL_BUDGET, "Alignment pixels of all objects of a frame together (each "
+          "object at most 2000; over the budget each keeps its pixels of strongest gradient).",
+          range=(100, 1000000)),
     Param("solve_max_residual_px", SOLVE_MAX_RESIDUAL_PX,
           "Drop objects whose box solve leaves an RMS reprojection residual above this (pixels; scaled up for "
           "boxes taller than 100 px).",
@@ -150,4 +154,4 @@ DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
                     "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy",
                     "orientation", "dims_refiner", "align_window_fraction", "align_window_min_m",
-                    "align_search_step_px", "solve_max_residual_px")
+                    "align_search_step_px", "align_pixel_budget", "solve_max_residual_px")
