@@ -6,7 +6,7 @@ import pytest
 from sc_ros.data.synth import SynthStereoSource
 from sc_ros.geometry.camera import kitti_like_camera
 from sc_ros.geometry.iou import iou_2d, iou_bev
-from sc_ros.pipeline.detector import StereoDetector, default_model_path
+from sc_ros.pipeline.detector import ALIGN_PIXEL_BUDGET, StereoDetector, default_model_path
 
 SEED = 31337  # the shipped model was trained on seeds 0 and 2-5, validated on seeds 1 and 6
 FRAMES = 6
@@ -269,22 +269,23 @@ def test_unrefined_detections_publish_a_lower_score(detector, frames):
     assert n_ref > 0 and n_unref > 0            # both kinds occur on these frames
 
 
-
 def test_the_alignment_pixel_budget_reaches_the_alignment(detector, frames):
     """``align_pixel_budget`` is the alignment's frame budget: a budget of 100 pixels (each object
     keeps its strongest-gradient 30, the alignment's minimum) moves refined depths; bad values are
     refused with the option's name."""
     f = frames[3]
     try:
-        full, thin = _detect_under(detector, f, dict(align_pixel_budget=12000), dict(align_pixel_budget=100))
+        full, thin = _detect_under(detector, f, dict(align_pixel_budget=ALIGN_PIXEL_BUDGET),
+                                   dict(align_pixel_budget=100))
     finally:
-        detector.set_options(align_pixel_budget=12000)
+        detector.set_options(align_pixel_budget=ALIGN_PIXEL_BUDGET)
     assert len(full) == len(thin) and any(o.refined for o in full)
     moved = [abs(a.location[2] - b.location[2]) for a, b in zip(full, thin) if a.refined and b.refined]
     assert max(moved) > 1e-3
     for bad in (50, 2.5, True):
         with pytest.raises(ValueError, match="align_pixel_budget"):
             detector.set_options(align_pixel_budget=bad)
+
 
 # Frames of SEED (KITTI rig) that hold easy pedestrians and cyclists (listed in models/README.md):
 # 22 pedestrians and 10 cyclists, occlusion <= 1, truncation <= 0.3, >= 25 px tall.

@@ -86,6 +86,8 @@ from sc_ros.geometry.solver import solve_boxes
 _SX = np.array([1.0, 1.0, -1.0, -1.0])   # bottom vertex k sits at (SX*l/2, 0, SZ*w/2)
 _SZ = np.array([1.0, -1.0, -1.0, 1.0])
 _GREY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+# step 1's frame budget (pixels of all objects together); the detector's ``align_pixel_budget`` default
+PIXEL_BUDGET = 12000
 
 
 @dataclass(frozen=True)
@@ -148,7 +150,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 window_fraction: float = 0.15, window_min_m: float = 1.0, max_widenings: int = 2,
                 coarse_step_px: float = 0.75, max_coarse: int = 12,
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
-                mask_occluders: bool = True, pixel_budget: int = 12000,
+                mask_occluders: bool = True, pixel_budget: int = PIXEL_BUDGET,
                 surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None,
                 occluders: np.ndarray | None = None) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).

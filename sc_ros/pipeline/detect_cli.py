@@ -11,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from sc_ros.geometry.align import PIXEL_BUDGET
 from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
 
@@ -40,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--align-window-min-m", type=float, default=None, metavar="M",
                    help="smallest alignment depth window half-width in metres (default 1.0)")
     p.add_argument("--align-pixel-budget", type=int, default=None, metavar="N",
-                   help="alignment pixels of all objects of a frame together (default 12000)")
+                   help=f"alignment pixels of all objects of a frame together (default {PIXEL_BUDGET})")
     p.add_argument("--solve-max-residual-px", type=float, default=None, metavar="PX",
                    help="drop objects whose box solve leaves an RMS residual above PX pixels (default 20; "
                         "scaled up for boxes over 100 px tall)")

@@ -70,7 +70,7 @@ import time
 import numpy as np
 
 from sc_ros.geometry import box3d
-from sc_ros.geometry.align import align_boxes, surface_for
+from sc_ros.geometry.align import PIXEL_BUDGET, align_boxes, surface_for
 from sc_ros.geometry.camera import StereoCamera
 from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypoint_index
 from sc_ros.geometry.object3d import Object3D
@@ -88,7 +88,7 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 # chosen from the shipped model's residuals, geometry.solver).
 SOLVE_MAX_RESIDUAL_PX = 20.0
 UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
-ALIGN_PIXEL_BUDGET = 12000        # module doc, step 6; geometry.align's default (models/README.md, session 17)
+ALIGN_PIXEL_BUDGET = PIXEL_BUDGET  # module doc, step 6 (12000 since session 17, models/README.md)
 
 
 def parse_class_scores(value) -> dict[str, float]:
