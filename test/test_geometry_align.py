@@ -367,3 +367,29 @@ def test_only_occluders_mask_pixels_and_share_the_budget():
     assert quiet.n_pixels[0] == alone.n_pixels[0]
     assert loud.n_pixels[0] <= alone.n_pixels[0] // 2, (loud.n_pixels, alone.n_pixels)
     assert not np.array_equal(loud.location[0], alone.location[0])
+
+
+def test_pixels_hidden_in_the_right_image_are_masked():
+    """A car at 25 m with a nearer one (7 m, side on) just beside it on its right: apart in the left
+    image, but the near car's larger disparity moves it over the far car's right half in the
+    right image (the half-occluded band). Those left pixels have no match; dropping them keeps
+    the depth, matching them pulls it towards the occluder (a little on this rendered texture; by
+    metres on the generator's flat paint, models/README.md, session 18)."""
+    loc = np.array([[0.0, 1.65, 25.0], [2.25, 1.65, 7.0]])
+    ry = np.array([np.pi / 2, 0.0])
+    dims = np.tile(CAR, (2, 1))
+    left = render(CAM, "left", dims, loc, ry, seed=7)
+    right = render(CAM, "right", dims, loc, ry, seed=7)
+    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    br = box2d_from_corners(CAM.project_right(corners(dims, loc, ry)), CAM.width, CAM.height)
+    assert bl[1, 0] > bl[0, 2] + 2 and br[1, 0] < br[0, 2] - 20   # apart left, overlapping right
+    masked, unmasked = [], []
+    for dz in (1.5, -1.5):
+        loc0 = _slide(CAM, loc, loc[:, 2] + np.array([dz, 0.3]))
+        a = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, screen=False)
+        b = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, screen=False, mask_occluders=False)
+        assert a.refined[0] and a.n_pixels[0] < 0.8 * b.n_pixels[0], (a.n_pixels, b.n_pixels)
+        masked.append(abs(a.location[0, 2] - loc[0, 2]))
+        unmasked.append(abs(b.location[0, 2] - loc[0, 2]) if b.refined[0] else np.inf)
+    assert max(masked) < 0.1, masked
+    assert np.mean(unmasked) > np.mean(masked), (masked, unmasked)

@@ -217,7 +217,16 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region)
     masks = np.ones(n, bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(n)
     if mask_occluders:
+        # Covered in either view: a pixel the left image shows may be hidden in the right one by
+        # a nearer object (whose larger disparity moves it over the pixel's match), the
+        # half-occluded band beside every occluder, as wide as the two disparities' difference.
+        if box_right is not None:
+            br_all = np.asarray(box_right, dtype=np.float64).reshape(n, 4)
+        else:
+            br_all, _ = box2d_from_box3d(camera, c3, "right", clip=True)
+        fb_ = camera.fx * camera.baseline
         valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2])
+        valid &= ~_covered(us - fb_ / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2], margin=1.0)
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -415,14 +424,16 @@ def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns
     return us, vs, valid
 
 
-def _covered(us, vs, z, boxes_all, z_all):
-    """(K, M): pixel (us, vs) of object k lies inside the left box of another object nearer the
-    camera (z smaller by more than 0.5 m) -- it may show the occluder, not object k."""
+def _covered(us, vs, z, boxes_all, z_all, margin: float = 0.0):
+    """(K, M): pixel (us, vs) of object k lies inside the box (grown by ``margin`` pixels) of
+    another object nearer the camera (z smaller by more than 0.5 m) -- it may show the
+    occluder, not object k. Left boxes with left-image pixels, right boxes with the pixels'
+    right-image positions."""
     out = np.zeros(us.shape, dtype=bool)
     lo_u, hi_u = us.min(axis=1), us.max(axis=1)
     lo_v, hi_v = vs.min(axis=1), vs.max(axis=1)
     for j in np.where(np.all(np.isfinite(boxes_all), axis=1) & np.isfinite(z_all))[0]:
-        b = boxes_all[j]
+        b = boxes_all[j] + np.array([-margin, -margin, margin, margin])
         # Only the farther objects whose pixel range meets box j (few pairs per frame).
         for k in np.where((z > z_all[j] + 0.5) & (hi_u >= b[0]) & (lo_u <= b[2]) & (hi_v >= b[1]) & (lo_v <= b[3]))[0]:
             out[k] |= (us[k] >= b[0]) & (us[k] <= b[2]) & (vs[k] >= b[1]) & (vs[k] <= b[3])
