@@ -10,6 +10,12 @@ For every object the occlusion screening marks visible:
    measured ones (the network's boundary-vertex predictions, the paper's "four" strategy).
    Pixels inside the left box of another object nearer the camera are dropped
    (``mask_occluders``): they may show the occluder, which pulls the match towards its depth.
+   So are pixels whose right-image position (at the object's current depth) lies inside a
+   nearer object's right box: the band beside an occluder that the left camera sees and the
+   right one does not (the nearer object's larger disparity moves it over their match), as
+   wide as the two disparities' difference. Not in the paper; measured on 300 tuning frames
+   (seed 559, session 18) Car AP_3D@0.7 50.14 -> 51.83, and GT boxes aligned from a 4 % depth
+   error came back with a 90th-percentile error at 30-40 m of 1.0 m instead of 3.8 m.
    The grid is dense (at most ``max_pixels`` = 2000 per object: on the synthetic val set a
    300-pixel grid loses 6 AP_3D, ``models/README.md``); a frame whose objects together exceed
    ``pixel_budget`` keeps each object's pixels of strongest horizontal gradient, so the
@@ -163,8 +169,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
-    nearer object (by > 0.5 m). ``occluders`` (N,) bool: the objects whose boxes mask others'
-    pixels and paint the screening's depth line (default all; the detector passes its confident
+    nearer object (by > 0.5 m) and those whose right-image position lies inside its right box
+    (``box_right``, else the projected 3D box's). ``occluders`` (N,) bool: the objects whose
+    boxes mask others' pixels and paint the screening's depth line (default all; the detector passes its confident
     detections, so that a low-score box on or near a car does not strip the car of the pixels it
     needs and leave it unrefined). ``pixel_budget``: pixels of all objects together (step 1).
     ``window_fraction`` (of the depth), ``window_min_m`` (metres), ``max_widenings``: the depth
@@ -226,7 +233,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
             br_all, _ = box2d_from_box3d(camera, c3, "right", clip=True)
         fb_ = camera.fx * camera.baseline
         valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2])
-        valid &= ~_covered(us - fb_ / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2], margin=1.0)
+        valid &= ~_covered(us - fb_ / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2])
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -424,16 +431,15 @@ def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns
     return us, vs, valid
 
 
-def _covered(us, vs, z, boxes_all, z_all, margin: float = 0.0):
-    """(K, M): pixel (us, vs) of object k lies inside the box (grown by ``margin`` pixels) of
-    another object nearer the camera (z smaller by more than 0.5 m) -- it may show the
-    occluder, not object k. Left boxes with left-image pixels, right boxes with the pixels'
-    right-image positions."""
+def _covered(us, vs, z, boxes_all, z_all):
+    """(K, M): pixel (us, vs) of object k lies inside the box of another object nearer the
+    camera (z smaller by more than 0.5 m) -- it may show the occluder, not object k. Left boxes
+    with left-image pixels, right boxes with the pixels' right-image positions."""
     out = np.zeros(us.shape, dtype=bool)
     lo_u, hi_u = us.min(axis=1), us.max(axis=1)
     lo_v, hi_v = vs.min(axis=1), vs.max(axis=1)
     for j in np.where(np.all(np.isfinite(boxes_all), axis=1) & np.isfinite(z_all))[0]:
-        b = boxes_all[j] + np.array([-margin, -margin, margin, margin])
+        b = boxes_all[j]
         # Only the farther objects whose pixel range meets box j (few pairs per frame).
         for k in np.where((z > z_all[j] + 0.5) & (hi_u >= b[0]) & (lo_u <= b[2]) & (hi_v >= b[1]) & (lo_v <= b[3]))[0]:
             out[k] |= (us[k] >= b[0]) & (us[k] <= b[2]) & (vs[k] >= b[1]) & (vs[k] <= b[3])
