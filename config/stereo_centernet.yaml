@@ -33,6 +33,8 @@
     occluder_min_score: 0.25
     # Published score of a detection the dense alignment did not refine (occluded, window-edge minimum): its centre score times this (1 = plain centre score).
     unrefined_score_factor: 0.7
+    # Weight of the depth term of the published score: times (1 - w) + w * P, P the chance that the rig resolves the box's depth to a quarter of its length (0 = off).
+    depth_confidence: 0.5
     # Minimum vertex-heatmap score for a keypoint to be used.
     keypoint_threshold: 0.1
     # Maximum detections per frame (top-K of the heatmap).

@@ -6,7 +6,13 @@ import pytest
 from sc_ros.data.synth import SynthStereoSource
 from sc_ros.geometry.camera import kitti_like_camera
 from sc_ros.geometry.iou import iou_2d, iou_bev
-from sc_ros.pipeline.detector import ALIGN_PIXEL_BUDGET, StereoDetector, default_model_path
+from sc_ros.pipeline.detector import (
+    ALIGN_PIXEL_BUDGET,
+    DEPTH_CONFIDENCE,
+    StereoDetector,
+    default_model_path,
+    depth_confidence,
+)
 
 SEED = 31337  # the shipped model was trained on seeds 0 and 2-5, validated on seeds 1 and 6
 FRAMES = 6
@@ -285,6 +291,43 @@ def test_the_alignment_pixel_budget_reaches_the_alignment(detector, frames):
     for bad in (50, 2.5, True):
         with pytest.raises(ValueError, match="align_pixel_budget"):
             detector.set_options(align_pixel_budget=bad)
+
+
+def test_depth_confidence_follows_the_rigs_depth_noise():
+    """The factor is (1 - w) + w * erf(t / (sqrt(2) s)), t = length / 4, s = z^2 * 0.15 / (f b):
+    1 where the rig resolves the box's depth, falling with depth, lower for a short box and on
+    a short baseline, the floor 1 - w where nothing is resolved; w = 0 is off."""
+    fb = 721.5 * 0.54
+    z = np.array([5.0, 20.0, 30.0, 60.0, 1e4, np.nan])
+    car = depth_confidence(z, np.full(6, 3.9), fb, 0.5)
+    ped = depth_confidence(z, np.full(6, 0.8), fb, 0.5)
+    assert car[0] == pytest.approx(1.0) and np.all(np.diff(car[:5]) < 0) and np.all(ped[1:5] < car[1:5])
+    # a pedestrian at 30 m: s = 900 * 0.15 / 389.6 = 0.3465 m, t = 0.2 m: erf(0.408) = 0.436
+    assert ped[2] == pytest.approx(0.5 + 0.5 * 0.4362, abs=2e-3)
+    assert car[4] == pytest.approx(0.5, abs=1e-4) and car[5] == 0.5   # unresolved, or no depth
+    assert np.all(depth_confidence(z, np.full(6, 3.9), 0.06 * 380.0, 0.5)[1:4] < car[1:4])
+    np.testing.assert_array_equal(depth_confidence(z, np.full(6, 3.9), fb, 0.0), np.ones(6))
+
+
+def test_the_depth_confidence_scales_published_scores_only(detector, frames):
+    """``depth_confidence`` changes scores, not boxes: each published score is the plain one
+    times the factor of its own box; bad values are refused with the option's name."""
+    f = frames[2]
+    try:
+        plain, weighted = _detect_under(detector, f, dict(depth_confidence=0.0),
+                                        dict(depth_confidence=DEPTH_CONFIDENCE))
+    finally:
+        detector.set_options(depth_confidence=DEPTH_CONFIDENCE)
+    assert len(plain) == len(weighted) > 0
+    for a, b in zip(plain, weighted):
+        np.testing.assert_array_equal(a.location, b.location)
+    fac = depth_confidence(np.array([o.location[2] for o in plain]), np.array([o.dims[2] for o in plain]),
+                           f.camera.fx * f.camera.baseline, DEPTH_CONFIDENCE)
+    np.testing.assert_allclose([o.score for o in weighted], np.array([o.score for o in plain]) * fac, rtol=1e-9)
+    assert fac.min() < 0.95   # some box of the frame is far enough to be ranked down
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(ValueError, match="depth_confidence"):
+            detector.set_options(depth_confidence=bad)
 
 
 # Frames of SEED (KITTI rig) that hold easy pedestrians and cyclists (listed in models/README.md):

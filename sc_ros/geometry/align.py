@@ -14,7 +14,7 @@ For every object the occlusion screening marks visible:
    nearer object's right box: the band beside an occluder that the left camera sees and the
    right one does not (the nearer object's larger disparity moves it over their match), as
    wide as the two disparities' difference. Not in the paper; measured on 300 tuning frames
-   (seed 559, session 18) Car AP_3D@0.7 50.14 -> 51.83, and GT boxes aligned from a 4 % depth
+   (seed 559, session 18) Car AP_3D@0.7 50.14 -> 51.50, and GT boxes aligned from a 4 % depth
    error came back with a 90th-percentile error at 30-40 m of 1.0 m instead of 3.8 m.
    The grid is dense (at most ``max_pixels`` = 2000 per object: on the synthetic val set a
    300-pixel grid loses 6 AP_3D, ``models/README.md``); a frame whose objects together exceed

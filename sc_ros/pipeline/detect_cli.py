@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only detections of this score or more hide others (default: the model's centre threshold)")
     p.add_argument("--unrefined-score-factor", type=float, default=None, metavar="F",
                    help="score factor of detections the alignment did not refine (default 0.7; 1 = off)")
+    p.add_argument("--depth-confidence", type=float, default=None, metavar="W",
+                   help="weight of the depth term of the published score (default 0.5; 0 = off)")
     p.add_argument("--align-window-fraction", type=float, default=None, metavar="F",
                    help="alignment depth window half-width as a fraction of the solved depth (default 0.15)")
     p.add_argument("--align-window-min-m", type=float, default=None, metavar="M",
@@ -87,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
     for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+              "depth_confidence",
               "align_window_fraction", "align_window_min_m", "align_pixel_budget", "solve_max_residual_px",
               "max_input_pixels"):
         if getattr(args, k) is not None:

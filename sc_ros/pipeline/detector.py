@@ -54,6 +54,16 @@ Stages (timed in ``last_timing``, milliseconds):
    box alike. On two tuning sets (seeds 557 and 558, KITTI rig) it raised Car AP_3D@0.7 by 1.2
    and 0.5 and AP_3D@0.5 by 1.4 and 1.5 (models/README.md). Thresholds (``score_threshold``,
    per class, ``occluder_min_score``) judge the centre score before this factor.
+   Then the depth confidence (``depth_confidence`` w, default 0.5; 0 = off): the score is
+   multiplied by ``(1 - w) + w * P``, ``P = erf(t / (sqrt(2) * s))`` the chance that the box's
+   depth error stays within ``t`` = a quarter of its length (metres) when it has a standard
+   deviation ``s = z^2 * 0.15 px / (f * b)`` (the rig's stereo depth noise for 0.15 px of
+   disparity, about what the alignment reaches on cars). So a box whose depth the rig cannot
+   resolve to its own size ranks below an equally scored one it can: a pedestrian's 0.8 m box
+   at 30 m on the KITTI rig (``P`` 0.58), any object beyond a few metres on a 0.06 m baseline.
+   Not in the paper (its score is the heatmap's). Chosen on two 300-frame tuning sets (seeds
+   559 and 561, KITTI rig): every AP moved up on both (Car AP_3D@0.7 +0.2 / +0.3, Pedestrian
+   AP_3D@0.5 +1.1 / +1.6, Cyclist +1.7 / +1.6, Pedestrian AP_2D +0.7 / +3.8; models/README.md).
 
 Between decode and the solve, a checkpoint that carries a refiner (:mod:`sc_ros.model.refiner`,
 not in the paper) corrects the box edges and the dims it was trained to correct from
@@ -88,6 +98,9 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 # chosen from the shipped model's residuals, geometry.solver).
 SOLVE_MAX_RESIDUAL_PX = 20.0
 UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
+DEPTH_CONFIDENCE = 0.5            # module doc, step 7: weight of the depth term
+DEPTH_TOLERANCE_FRACTION = 0.25   # of the box length (m)
+DEPTH_DISPARITY_SIGMA_PX = 0.15   # the alignment's disparity noise (px) behind s
 ALIGN_PIXEL_BUDGET = PIXEL_BUDGET  # module doc, step 6 (12000 since session 17, models/README.md)
 
 
@@ -191,7 +204,8 @@ class StereoDetector:
     ``class_thresholds``): per class, the centre score a detection needs instead of
     ``score_threshold`` (names the model lacks have no effect; ``""`` = the checkpoint's),
     ``unrefined_score_factor`` (0..1: the published score of a detection the alignment did not
-    refine is its centre score times this; module doc, step 7).
+    refine is its centre score times this; module doc, step 7), ``depth_confidence`` (0..1: the
+    weight of the depth term of the published score, 0 = off; module doc, step 7).
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -234,6 +248,7 @@ class StereoDetector:
             "occluder_min_score": cfg.center_threshold,
             "class_score_thresholds": dict(cfg.class_thresholds),
             "unrefined_score_factor": UNREFINED_SCORE_FACTOR,
+            "depth_confidence": DEPTH_CONFIDENCE,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -262,7 +277,7 @@ class StereoDetector:
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
             if k == "align_pixel_budget" and (isinstance(v, bool) or not isinstance(v, int) or v < 100):
                 raise ValueError(f"align_pixel_budget must be an integer >= 100 (pixels), got {v!r}")
-            if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor") and (
+            if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor", "depth_confidence") and (
                     isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
                 raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
@@ -474,6 +489,8 @@ class StereoDetector:
         # step 7: an unrefined 3D box is less sure than a refined one (after every threshold)
         score = d.scores if mode == "none" else np.where(refined, d.scores, d.scores * float(
             self.options["unrefined_score_factor"]))
+        score = score * depth_confidence(loc[:, 2], dims[:, 2], cam.fx * cam.baseline,
+                                         float(self.options["depth_confidence"]))
         for i in np.where(good)[0]:
             alpha = float(box3d.ry_to_alpha(ry[i], loc[i, 0], loc[i, 2]))
             out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(score[i]), box_left=bl[i],
@@ -511,6 +528,23 @@ def _common_size(pre: list[Preprocessed]) -> list[Preprocessed]:
             p = dataclasses.replace(p, left=np.pad(p.left, pad), right=np.pad(p.right, pad))
         out.append(p)
     return out
+
+
+def depth_confidence(z: np.ndarray, length: np.ndarray, fb: float, weight: float = DEPTH_CONFIDENCE) -> np.ndarray:
+    """Score factor (N,) of boxes at depth ``z`` (m) with length ``length`` (m) on a rig of
+    ``fb`` = f * b (px m): ``(1 - weight) + weight * erf(t / (sqrt(2) * s))`` with ``t`` a quarter
+    of the length and ``s = z^2 * 0.15 px / fb`` (module doc, step 7). Non-finite depths get the
+    floor ``1 - weight``."""
+    import math
+
+    z = np.asarray(z, np.float64).reshape(-1)
+    if weight <= 0.0:
+        return np.ones(len(z))
+    sigma = z ** 2 * DEPTH_DISPARITY_SIGMA_PX / max(float(fb), 1e-9)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = DEPTH_TOLERANCE_FRACTION * np.asarray(length, np.float64).reshape(-1) / (np.sqrt(2.0) * sigma)
+    p = np.array([math.erf(v) if np.isfinite(v) else 0.0 for v in x])  # a few dozen boxes a frame
+    return (1.0 - weight) + weight * p
 
 
 def perspective_keypoint(vertices: np.ndarray, vertex_scores: np.ndarray, alpha: np.ndarray,

@@ -58,6 +58,8 @@ PARAMS: tuple[Param, ...] = (
           range=(0.0, 1.0)),
     Param("unrefined_score_factor", 0.7, "Published score of a detection the dense alignment did not refine "
           "(occluded, window-edge minimum): its centre score times this (1 = plain centre score).", range=(0.0, 1.0)),
+    Param("depth_confidence", 0.5, "Weight of the depth term of the published score: times (1 - w) + w * P, P the "
+          "chance that the rig resolves the box's depth to a quarter of its length (0 = off).", range=(0.0, 1.0)),
     Param("keypoint_threshold", 0.1, "Minimum vertex-heatmap score for a keypoint to be used.", range=(0.0, 1.0)),
     Param("max_detections", 50, "Maximum detections per frame (top-K of the heatmap).", range=(1, 500)),
     Param("dense_alignment", "screened", "Dense photometric alignment: none, all, or screened (visible only).",
@@ -152,6 +154,7 @@ DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 
 # Parameters that go straight to the detector's live options.
 DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+                    "depth_confidence",
                     "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy",
                     "orientation", "dims_refiner", "align_window_fraction", "align_window_min_m",
                     "align_search_step_px", "align_pixel_budget", "solve_max_residual_px")
