@@ -238,7 +238,7 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     nor thin out their pixel budget (``occluder_min_score``). Before, a threshold of 0.05 moved
     confident cars by up to 2 m on these frames."""
     extra = 0
-    detector.set_options(unrefined_score_factor=1.0)        # thresholds judge the centre score
+    detector.set_options(unrefined_score_factor=1.0, depth_confidence=0.0)  # thresholds judge the centre score
     try:
         for f in frames[:4]:
             hi, lo = _detect_under(detector, f, dict(score_threshold=0.25), dict(score_threshold=0.05))
@@ -249,7 +249,7 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
                 np.testing.assert_allclose(b.location, a.location, atol=1e-4)
                 assert abs(b.rotation_y - a.rotation_y) < 1e-4 and b.refined == a.refined
     finally:
-        detector.set_options(score_threshold=0.25, unrefined_score_factor=0.7)
+        detector.set_options(score_threshold=0.25, unrefined_score_factor=0.7, depth_confidence=DEPTH_CONFIDENCE)
     assert extra > 0  # the lower threshold did add detections
 
 
@@ -257,6 +257,7 @@ def test_unrefined_detections_publish_a_lower_score(detector, frames):
     """Step 7 of the detector: the score of a detection the alignment did not refine is its centre
     score times ``unrefined_score_factor``; refined ones keep theirs; no alignment, no factor."""
     n_ref = n_unref = 0
+    detector.set_options(depth_confidence=0.0)   # the factor alone
     try:
         for f in frames[:4]:
             plain, low = _detect_under(detector, f, dict(unrefined_score_factor=1.0), dict(unrefined_score_factor=0.5))
@@ -271,7 +272,7 @@ def test_unrefined_detections_publish_a_lower_score(detector, frames):
                 round(o.score, 9) for o in plain}
             detector.set_options(dense_alignment="screened")
     finally:
-        detector.set_options(unrefined_score_factor=0.7, dense_alignment="screened")
+        detector.set_options(unrefined_score_factor=0.7, dense_alignment="screened", depth_confidence=DEPTH_CONFIDENCE)
     assert n_ref > 0 and n_unref > 0            # both kinds occur on these frames
 
 
@@ -370,14 +371,14 @@ def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames)
     held to 0.6 keep exactly the cars of the default run that score 0.6 or more (the text form
     a ROS parameter carries), and "" restores the model's own thresholds."""
     s = frames[1]
-    detector.set_options(unrefined_score_factor=1.0)        # compare centre scores
+    detector.set_options(unrefined_score_factor=1.0, depth_confidence=0.0)  # compare centre scores
     try:
         base = detector.detect(s.left, s.right, s.camera)
         detector.set_options(class_score_thresholds="Car=0.6")
         strict = detector.detect(s.left, s.right, s.camera)
         assert detector.options["class_score_thresholds"] == {"Car": 0.6}
     finally:
-        detector.set_options(class_score_thresholds="", unrefined_score_factor=0.7)
+        detector.set_options(class_score_thresholds="", unrefined_score_factor=0.7, depth_confidence=DEPTH_CONFIDENCE)
     assert detector.options["class_score_thresholds"] == dict(detector.cfg.class_thresholds)
     want = sorted((o.cls, o.score) for o in base if o.cls != "Car" or o.score >= 0.6)
     assert sorted((o.cls, o.score) for o in strict) == want

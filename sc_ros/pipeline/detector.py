@@ -60,7 +60,7 @@ Stages (timed in ``last_timing``, milliseconds):
    deviation ``s = z^2 * 0.15 px / (f * b)`` (the rig's stereo depth noise for 0.15 px of
    disparity, about what the alignment reaches on cars). So a box whose depth the rig cannot
    resolve to its own size ranks below an equally scored one it can: a pedestrian's 0.8 m box
-   at 30 m on the KITTI rig (``P`` 0.58), any object beyond a few metres on a 0.06 m baseline.
+   at 30 m on the KITTI rig (``P`` 0.44), any object beyond a few metres on a 0.06 m baseline.
    Not in the paper (its score is the heatmap's). Chosen on two 300-frame tuning sets (seeds
    559 and 561, KITTI rig): every AP moved up on both (Car AP_3D@0.7 +0.2 / +0.3, Pedestrian
    AP_3D@0.5 +1.1 / +1.6, Cyclist +1.7 / +1.6, Pedestrian AP_2D +0.7 / +3.8; models/README.md).
