@@ -325,6 +325,8 @@ def test_the_depth_confidence_scales_published_scores_only(detector, frames):
     fac = depth_confidence(np.array([o.location[2] for o in plain]), np.array([o.dims[2] for o in plain]),
                            f.camera.fx * f.camera.baseline, DEPTH_CONFIDENCE)
     np.testing.assert_allclose([o.score for o in weighted], np.array([o.score for o in plain]) * fac, rtol=1e-9)
+    # the score before the factor travels with each detection (the tracker's floor judges it)
+    np.testing.assert_allclose([o.detection_score for o in weighted], [o.score for o in plain], rtol=1e-12)
     assert fac.min() < 0.95   # some box of the frame is far enough to be ranked down
     for bad in (-0.1, 1.5, True):
         with pytest.raises(ValueError, match="depth_confidence"):

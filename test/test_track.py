@@ -456,6 +456,22 @@ def test_detections_below_their_class_floor_are_not_tracked():
     assert run(cfg, 0.2) == []
 
 
+def test_the_class_floor_judges_the_score_before_the_depth_confidence():
+    """A far walker whose published score the depth confidence lowered below the floor (0.2)
+    is still tracked when its detection score (0.4) clears it; one whose detection score is
+    below the floor is not, whatever its published score."""
+    def run(score, detection_score):
+        tr = Tracker(TrackerConfig())
+        for k in range(6):
+            o = car(3.0, 30.0, cls="Pedestrian", score=score)
+            o.detection_score = detection_score
+            out = tr.update([o], 0.1 * k)
+        return len(out)
+
+    assert run(0.2, 0.4) == 1 and run(0.2, None) == 0
+    assert run(0.3, 0.2) == 0
+
+
 def _kitti_P(f=721.5, cx=609.6, cy=172.9):
     return np.array([[f, 0.0, cx, 0.0], [0.0, f, cy, 0.0], [0.0, 0.0, 1.0, 0.0]])
 

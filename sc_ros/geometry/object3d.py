@@ -24,6 +24,8 @@ class Object3D:
     - ``alpha``: observation angle in radians.
     - ``keypoints``: the 4 bottom vertices projected into the left image (4x2 px).
     - ``occluded``: result of occlusion screening; ``refined``: dense alignment ran.
+    - ``detection_score``: the detector's score before its depth confidence (the published
+      ``score`` includes it); the tracker's score floor judges this one. None = ``score``.
     """
 
     cls: str
@@ -37,6 +39,7 @@ class Object3D:
     keypoints: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
     occluded: bool = False
     refined: bool = False
+    detection_score: float | None = None
 
     def __post_init__(self) -> None:
         self.box_left = np.asarray(self.box_left, dtype=np.float64).reshape(4)
@@ -45,6 +48,8 @@ class Object3D:
         self.location = np.asarray(self.location, dtype=np.float64).reshape(3)
         self.keypoints = np.asarray(self.keypoints, dtype=np.float64).reshape(4, 2)
         self.score = float(self.score)
+        if self.detection_score is not None:
+            self.detection_score = float(self.detection_score)
         self.rotation_y = float(self.rotation_y)
         self.alpha = float(self.alpha)
 

@@ -61,7 +61,10 @@ Stages (timed in ``last_timing``, milliseconds):
    disparity, about what the alignment reaches on cars). So a box whose depth the rig cannot
    resolve to its own size ranks below an equally scored one it can: a pedestrian's 0.8 m box
    at 30 m on the KITTI rig (``P`` 0.44), any object beyond a few metres on a 0.06 m baseline.
-   Not in the paper (its score is the heatmap's). Chosen on two 300-frame tuning sets (seeds
+   ``Object3D.detection_score`` keeps the score before this factor: the tracker's score floor
+   judges it (the floor was set on that scale; judged on the published score, far people fell
+   below it and Pedestrian HOTA lost 7 points on held-out drives). Not in the paper (its score
+   is the heatmap's). Chosen on two 300-frame tuning sets (seeds
    559 and 561, KITTI rig): every AP moved up on both (Car AP_3D@0.7 +0.2 / +0.3, Pedestrian
    AP_3D@0.5 +1.1 / +1.6, Cyclist +1.7 / +1.6, Pedestrian AP_2D +0.7 / +3.8; models/README.md).
 
@@ -489,13 +492,15 @@ class StereoDetector:
         # step 7: an unrefined 3D box is less sure than a refined one (after every threshold)
         score = d.scores if mode == "none" else np.where(refined, d.scores, d.scores * float(
             self.options["unrefined_score_factor"]))
+        det_score = score
         score = score * depth_confidence(loc[:, 2], dims[:, 2], cam.fx * cam.baseline,
                                          float(self.options["depth_confidence"]))
         for i in np.where(good)[0]:
             alpha = float(box3d.ry_to_alpha(ry[i], loc[i, 0], loc[i, 2]))
             out.append(Object3D(cls=names[int(d.class_ids[i])], score=float(score[i]), box_left=bl[i],
                                 box_right=br[i], dims=dims[i], location=loc[i], rotation_y=float(ry[i]),
-                                alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i])))
+                                alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i]),
+                                detection_score=float(det_score[i])))
         return out
 
 

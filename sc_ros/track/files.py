@@ -3,7 +3,8 @@
 ``sc-ros detect --track`` writes, per sequence ``SSSS``:
 
 - ``OUT/detections/SSSS.txt``: every detection of every frame, one fresh id per detection (the
-  detector's own frame-by-frame ids: the baseline a tracker is compared against);
+  detector's own frame-by-frame ids: the baseline a tracker is compared against), scored with
+  ``Object3D.detection_score`` (before the depth confidence: the tracker's input);
 - ``OUT/SSSS.txt``: the confirmed tracks matched in each frame (KITTI tracking result format +
   score + ``vx vz``, ``data/kitti_tracking.py``): the track id, the detection's left box, the
   track's filtered 3D box and its ground-plane velocity.
@@ -165,7 +166,12 @@ def detect_and_track(args: argparse.Namespace, detector_options: dict) -> int:
             objects = det.detect(left, right, s.camera)
             f = s.frame_index(k)
             for o in objects:
-                det_lines.append(format_tracking_line(f, next_id, label_from_object(o)))
+                # the tracker's input score (before the depth confidence), so that `sc-ros track`
+                # on these files floors detections as the tracker here does
+                lab = label_from_object(o)
+                if o.detection_score is not None:
+                    lab.score = o.detection_score
+                det_lines.append(format_tracking_line(f, next_id, lab))
                 next_id += 1
             pose = None if (s.poses is None or args.no_odometry) else s.poses[k]
             frames.append((f, float(s.times[k]), pose, objects))

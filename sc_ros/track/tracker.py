@@ -94,7 +94,8 @@ detection scores over its matched frames (each frame's merged detections add the
 score), so a pedestrian the detector now and then calls a cyclist keeps one track and one class.
 
 Scores: a detection scored below its class's ``detection_min_score`` (or the config's
-``min_score``, whichever is higher) is not tracked; the detector still publishes it, without an
+``min_score``, whichever is higher) is not tracked (judged on ``detection_score``, the detector's
+score before its depth confidence, where a detection has one); the detector still publishes it, without an
 id. Default 0 for cars and 0.25 for pedestrians and cyclists: under the detector's defaults
 (score threshold 0.25, ``unrefined_score_factor`` 0.7) that leaves out the people the dense
 alignment did not refine whose raw score is below 0.36, which on the tuning drives (seeds 2120
@@ -369,6 +370,13 @@ class _Pairs:
         if widen:
             self._widened = cost
         return cost
+
+
+def _floor_score(o) -> float:
+    """The score the class floor judges: the detector's score before its depth confidence
+    (``Object3D.detection_score``) where the detection has one, else its score."""
+    ds = getattr(o, "detection_score", None)
+    return float(o.score if ds is None else ds)
 
 
 class Tracker:
@@ -858,7 +866,7 @@ class Tracker:
         cfg = self.config
         floor = {c: max(cfg.min_score, p.detection_min_score) for c, p in cfg.classes.items()}
         base = max(cfg.min_score, cfg.default.detection_min_score)
-        objs = [o for o in objects if float(o.score) >= floor.get(o.cls, base)]
+        objs = [o for o in objects if _floor_score(o) >= floor.get(o.cls, base)]
         objs, votes = self._same_objects(objs)
         names = [o.cls for o in objs]
         if votes is not None:
