@@ -297,6 +297,12 @@ def write_kitti_calib(path: str | os.PathLike, calib: dict[str, np.ndarray]) -> 
 
 # A typical KITTI rectified pair (P2, P3 of the 2011_09_26 recordings): fx = 721.5377 px,
 # baseline 0.5327 m, both P carrying translations. For tests, benchmarks and synthetic data.
+def depth_sigma(z: np.ndarray, fb: float, disparity_sigma_px: float) -> np.ndarray:
+    """Stereo depth standard deviation (m) at depth ``z`` (m) for a rig with ``fb`` = f * b
+    (px m) and a disparity error of ``disparity_sigma_px`` pixels: ``z^2 * sigma_d / (f b)``."""
+    return np.asarray(z, np.float64) ** 2 * disparity_sigma_px / fb
+
+
 KITTI_P2 = np.array([[721.5377, 0.0, 609.5593, 44.85728],
                      [0.0, 721.5377, 172.854, 0.2163791],
                      [0.0, 0.0, 1.0, 0.002745884]])

@@ -84,7 +84,7 @@ import numpy as np
 
 from sc_ros.geometry import box3d
 from sc_ros.geometry.align import PIXEL_BUDGET, align_boxes, surface_for
-from sc_ros.geometry.camera import StereoCamera
+from sc_ros.geometry.camera import StereoCamera, depth_sigma
 from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypoint_index
 from sc_ros.geometry.object3d import Object3D
 from sc_ros.geometry.occlusion import screen_occlusion
@@ -545,7 +545,7 @@ def depth_confidence(z: np.ndarray, length: np.ndarray, fb: float, weight: float
     z = np.asarray(z, np.float64).reshape(-1)
     if weight <= 0.0:
         return np.ones(len(z))
-    sigma = z ** 2 * DEPTH_DISPARITY_SIGMA_PX / max(float(fb), 1e-9)
+    sigma = depth_sigma(z, max(float(fb), 1e-9), DEPTH_DISPARITY_SIGMA_PX)
     with np.errstate(divide="ignore", invalid="ignore"):
         x = DEPTH_TOLERANCE_FRACTION * np.asarray(length, np.float64).reshape(-1) / (np.sqrt(2.0) * sigma)
     p = np.array([math.erf(v) if np.isfinite(v) else 0.0 for v in x])  # a few dozen boxes a frame

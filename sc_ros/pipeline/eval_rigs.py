@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sc_ros.geometry.camera import depth_sigma
+
 DEPTH_BINS = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 70.0)  # metres
 DISPARITY_SIGMA_PX = 0.5
 DEFAULT_SEED = 9001  # no training or tuning run used it (models/README.md lists the seeds used)
@@ -51,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def sigma_z(z: np.ndarray, fb: float, disparity_sigma: float = DISPARITY_SIGMA_PX) -> np.ndarray:
     """Stereo depth standard deviation (m) at depth ``z`` (m) for a rig with ``fb`` = f * b (px m)."""
-    return np.asarray(z, np.float64) ** 2 * disparity_sigma / fb
+    return depth_sigma(z, fb, disparity_sigma)
 
 
 def match_depth_errors(gt, dt, cls: str = "Car", min_iou: float = 0.5) -> list[tuple[float, float]]:
