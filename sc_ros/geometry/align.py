@@ -221,19 +221,17 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
 
     # 1. pixel grids, padded to M.
     W = camera.width
+    fb = camera.fx * camera.baseline
+    br_meas = None if box_right is None else np.asarray(box_right, dtype=np.float64).reshape(n, 4)
     us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region)
     masks = np.ones(n, bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(n)
     if mask_occluders:
         # Covered in either view: a pixel the left image shows may be hidden in the right one by
         # a nearer object (whose larger disparity moves it over the pixel's match), the
         # half-occluded band beside every occluder, as wide as the two disparities' difference.
-        if box_right is not None:
-            br_all = np.asarray(box_right, dtype=np.float64).reshape(n, 4)
-        else:
-            br_all, _ = box2d_from_box3d(camera, c3, "right", clip=True)
-        fb_ = camera.fx * camera.baseline
+        br_all = br_meas if br_meas is not None else box2d_from_box3d(camera, c3, "right", clip=True)[0]
         valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2])
-        valid &= ~_covered(us - fb_ / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2])
+        valid &= ~_covered(us - fb / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2])
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -257,7 +255,6 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     # 2.-4. coarse search with offsets from the initial box over the metric window, widened
     # for objects whose best lies on an edge; fine search with offsets from the coarse best.
     z0 = L[:, 2]
-    fb = camera.fx * camera.baseline
     dz, hit = _depth_offsets(camera, core, L, P, A, B, valid)
     K = len(idx)
 
@@ -292,8 +289,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     loc_new = _slide(camera, L, z_new)
     alpha0 = ry_to_alpha(P, L[:, 0], L[:, 2])
     ry_new = alpha_to_ry(alpha0, loc_new[:, 0], loc_new[:, 2])
-    if box_right is not None:
-        br = np.asarray(box_right, dtype=np.float64).reshape(n, 4)[idx]
+    if br_meas is not None:
+        br = br_meas[idx]
         up = None if u_p is None else np.asarray(u_p, dtype=np.float64).reshape(n)[idx]
         sol = solve_boxes(camera, R, br, up, d, alpha0,
                           keypoint_index=None, fixed_z=z_new, init_location=loc_new, init_rotation_y=ry_new,
