@@ -72,6 +72,15 @@ def test_synth_rig_presets_and_random_rigs(tmp_path, capsys):
     assert "leave out --width/--height" in capsys.readouterr().err
     assert main(["synth", "--frames", "1", "--rig", "zed2", "--out", str(tmp_path / "x")]) == 2
     assert "unknown rig 'zed2'" in capsys.readouterr().err
+    # a user's own rig by its spec: size, calibration and the record in synth.json
+    spec = "800x600:fx=500:b=0.1:height=0.6"
+    assert main(["synth", "--frames", "1", "--seed", "3", "--rig", spec, "--out", str(tmp_path / "s")]) == 0
+    s = KittiObjectDataset(tmp_path / "s", split=None, classes=None)[0]
+    assert s.left.shape == (600, 800, 3) and abs(s.camera.fx - 500.0) < 1e-9 and abs(s.camera.baseline - 0.1) < 1e-9
+    rec = json.loads((tmp_path / "s" / "synth.json").read_text())["rig"]
+    assert rec["name"] == spec and rec["camera_height"] == 0.6 and rec["pitch_deg"] == 0.0
+    assert main(["synth", "--frames", "1", "--rig", "800x600:fx=500:b=0", "--out", str(tmp_path / "y")]) == 2
+    assert "baseline b=0 outside" in capsys.readouterr().err
 
 
 def test_synth_scene_knobs(tmp_path, capsys):

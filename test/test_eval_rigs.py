@@ -61,4 +61,6 @@ def test_eval_rigs_end_to_end(tmp_path, capsys):
                  "--precision", "fp32"]) == 0
     assert (out / "kitti" / "data" / "synth.json").stat().st_mtime_ns == stamp
     assert main(["eval-rigs", "--rigs", "kitti,phone", "--out", str(out)]) == 2
-    assert "unknown rig(s) phone" in capsys.readouterr().err
+    assert "unknown rig 'phone'" in capsys.readouterr().err
+    assert main(["eval-rigs", "--rigs", "640x480:fx=380", "--out", str(out)]) == 2
+    assert "b= missing" in capsys.readouterr().err

@@ -29,3 +29,26 @@ def test_bag_process_accepts_a_1280x720_rig_and_publishes_in_its_frame(tmp_path)
     score = score_against_ground_truth(str(bag), str(tmp_path / "out"))
     # cars found where the recording's ground truth has them (BEV overlap), depth in metres
     assert score["matched_cars"] >= 2 and score["median_depth_error_m"] < 2.0, score
+
+
+def test_make_demo_records_a_rig_given_by_its_spec(tmp_path, capsys):
+    """``bag make-demo --rig SPEC``: the recording's images and CameraInfo are the spec's camera
+    (size, K, the right P's -fx*b); a bad spec is an argument error naming its field."""
+    from sc_ros.cli import main
+
+    spec = "800x600:fx=500:b=0.1:cx=390:cy=310:height=0.6"
+    assert main(["bag", "make-demo", str(tmp_path / "own"), "--frames", "2", "--seed", "5", "--rig", spec]) == 0
+    with open(next((tmp_path / "own").glob("*.mcap")), "rb") as fh:
+        msgs = [(c.topic, d) for _s, c, _m, d in make_reader(fh, decoder_factories=[DecoderFactory()])
+                .iter_decoded_messages()]
+    left = [d for t, d in msgs if t == PRESETS["default"]["left_info"]]
+    right = [d for t, d in msgs if t == PRESETS["default"]["right_info"]]
+    assert len(left) == len(right) == 2
+    assert (left[0].width, left[0].height) == (800, 600)
+    assert list(left[0].k) == [500.0, 0.0, 390.0, 0.0, 500.0, 310.0, 0.0, 0.0, 1.0]
+    assert abs(right[0].p[3] - (-500.0 * 0.1)) < 1e-9 and right[0].p[2] == 390.0
+    capsys.readouterr()
+    assert main(["bag", "make-demo", str(tmp_path / "bad"), "--frames", "1", "--seed", "5",
+                 "--rig", "800x600:fx=500:b=0.1:skew=1"]) == 2
+    assert "field 'skew=1' is not one of" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

@@ -1,6 +1,7 @@
 """Stereo rigs (sc_ros.data.rigs) and camera-normalised preprocessing (sc_ros.pipeline.camera_input)."""
 
 import math
+import re
 
 import cv2
 import numpy as np
@@ -69,11 +70,51 @@ def test_mixed_rigs_are_half_kitti_half_random():
     assert frame.sample.camera.size == (1242, 375) and frame.sample.camera.fx == pytest.approx(721.5377)
 
 
-@pytest.mark.parametrize("name", sorted(rigs.PRESETS))
+SPEC = "1000x700:fx=640:b=0.2:cx=470.5:cy=362:height=1.9:pitch=2"   # a user's rig: no preset's size
+
+
+def test_a_rig_spec_is_the_camera_it_names():
+    r = rigs.parse_rig(SPEC)
+    assert (r.name, r.width, r.height, r.fx, r.baseline, r.cx, r.cy) == (SPEC, 1000, 700, 640.0, 0.2, 470.5, 362.0)
+    assert r.mount() == pytest.approx((1.9, math.radians(2.0)))
+    cam = r.camera()
+    assert cam.size == (1000, 700) and cam.fx == 640.0 and cam.baseline == pytest.approx(0.2)
+    assert cam.P_left[0, 2] == 470.5 and cam.P_left[1, 2] == 362.0 and cam.P_right[0, 3] == pytest.approx(-128.0)
+    # without a mount the scene draws it; defaults: principal point at the centre
+    plain = rigs.parse_rig("640x400:fx=420:b=0.09")
+    assert plain.mount() is None and plain.camera().P_left[0, 2] == pytest.approx(319.5)
+    assert rigs.parse_rig("hd720_b012") is rigs.PRESETS["hd720_b012"]
+    assert rigs.frame_rig(SPEC, 3, 7) == r and rigs.check_rig_name("random") == "random"
+    # frames rendered through it follow its size, focal length and mount
+    fr = generate_frame(4, 1, SynthConfig(rig=SPEC))
+    assert (fr.sample.width, fr.sample.height) == (1000, 700) and fr.sample.camera.fx == pytest.approx(640.0)
+    assert fr.scene.ground.height == pytest.approx(1.9)
+    up = fr.scene.ground.up                     # camera pitched 2 deg down: "up" leans towards -z
+    assert math.degrees(math.atan2(-up[2], -up[1])) == pytest.approx(2.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("spec, field", [
+    ("1280x960:fx=900", "b= missing"), ("1280x960:b=0.2", "fx= missing"),
+    ("32x960:fx=900:b=0.2", "size 32x960 outside"), ("1280by960:fx=900:b=0.2", "unknown rig"),
+    ("1280x960.5:fx=900:b=0.2", "not WxH in whole pixels"), ("1280x960:fx=20:b=0.2", "focal length fx=20 outside"),
+    ("1280x960:fx=900:b=9", "baseline b=9 outside"), ("1280x960:fx=900:b=0.2:height=9:pitch=1", "camera height"),
+    ("1280x960:fx=900:b=0.2:height=1:pitch=40", "pitch=40 deg outside"),
+    ("1280x960:fx=900:b=0.2:pitch=2", "pitch= needs height="), ("1280x960:fx=900:b=0.2:cy=960", "cy=960 outside"),
+    ("1280x960:fx=900:b=0.2:k1=0.1", "field 'k1=0.1' is not one of"), ("1280x960:fx=nan:b=0.2", "not finite"),
+    ("1280x960:fx=900:b=x", "b='x' is not a number"), ("1280x960:fx=900:b=0.2:fx=800", "fx= given twice"),
+])
+def test_a_bad_rig_spec_names_its_field(spec, field):
+    with pytest.raises(ValueError, match=re.escape(field)) as e:
+        rigs.parse_rig(spec)
+    assert f"rig {spec!r}" in str(e.value)          # the message quotes the spec it rejects
+
+
+@pytest.mark.parametrize("name", sorted(rigs.PRESETS) + [SPEC])
 def test_every_preset_writes_calib_files_that_reproduce_the_rendered_projection(name, tmp_path):
-    """Frames of every preset rig written in the KITTI layout: the calib file's P2/P3, read
-    back, project the labelled 3D box onto the object's rendered silhouette in both images."""
-    rig = rigs.PRESETS[name]
+    """Frames of every preset rig (and of a rig spec, principal point off centre) written in the
+    KITTI layout: the calib file's P2/P3, read back, project the labelled 3D box onto the
+    object's rendered silhouette in both images."""
+    rig = rigs.parse_rig(name)
     cfg = SynthConfig(rig=name, sensor_effects=False)
     res = resources(2, SynthConfig(width=rig.width, height=rig.height))
     scene, rng = _one_car_scene(rig, res)

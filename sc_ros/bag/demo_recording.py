@@ -51,7 +51,7 @@ def _drive_frames(frames: int, seed: int, width: int, height: int, rate_hz: floa
 def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width: int = 1242, height: int = 375,
               rate_hz: float = 10.0, rig: str | None = None, sequence: bool = False) -> Path:
     """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2;
-    ``rig`` (a preset of :mod:`sc_ros.data.rigs`) replaces the KITTI-like ``width`` x ``height``
+    ``rig`` (a preset or spec of :mod:`sc_ros.data.rigs`) replaces the KITTI-like ``width`` x ``height``
     camera; ``sequence``: one drive with ``/odom`` (module docstring; KITTI-like camera only)."""
     from tqdm import tqdm
 
@@ -60,6 +60,10 @@ def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width:
 
     if sequence and rig:
         raise ValueError("make_demo: a drive (sequence) uses the KITTI-like camera; leave out rig")
+    if rig:
+        from sc_ros.data.rigs import parse_rig
+
+        parse_rig(rig)                      # a bad name or spec fails here, before the bag is opened
     store = jazzy_typestore()
     f = RosbagsFactory(store)
     if sequence:

@@ -655,7 +655,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, default=1242)
     p.add_argument("--height", type=int, default=375)
     p.add_argument("--rig", default=None, metavar="NAME",
-                   help="a camera rig preset (kitti, hd720_b012, fhd_b030, vga_b006) instead of --width/--height")
+                   help="a camera rig preset (kitti, hd720_b012, fhd_b030, vga_b006) or spec "
+                        "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] instead of --width/--height")
     p.add_argument("--rate", type=float, default=10.0, help="frames per second of the recording")
     p.add_argument("--sequence", action="store_true",
                    help="one temporally coherent drive (sc_ros/data/sequence.py) with /odom (nav_msgs/Odometry)")
@@ -743,9 +744,13 @@ def run(args: argparse.Namespace) -> int:
         if args.bag_command == "make-demo":
             from sc_ros.bag.demo_recording import make_demo
 
-            out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
-                            width=args.width, height=args.height, rate_hz=args.rate, rig=args.rig,
-                            sequence=args.sequence)
+            try:
+                out = make_demo(args.output, args.frames, args.seed, compressed=args.compressed,
+                                width=args.width, height=args.height, rate_hz=args.rate, rig=args.rig,
+                                sequence=args.sequence)
+            except ValueError as exc:                 # a bad --rig, or --rig with --sequence
+                print(f"sc-ros bag make-demo: error: {exc}", file=sys.stderr)
+                return 2
             print(f"wrote {args.frames} stereo frames to {out}")
             return 0
     except BagError as exc:

@@ -21,6 +21,14 @@ seed stream (``--rig mixed``: half the frames through the ``kitti`` preset, the 
 - principal point: the image centre moved by N(0, 2 %) of the image size, clipped at +-5 %;
 - mount: camera height uniform in [0.8, 2.2] m (small robot to truck), pitch N(0, 1.5) deg
   clipped at +-3 deg (positive = looking down).
+
+A user's own rig (``parse_rig``, everywhere a rig name is taken: ``synth --rig``, ``eval-rigs
+--rigs``, ``bag make-demo --rig``, ``data.rig``): ``WxH:fx=F:b=B`` with optional ``:cx=``,
+``:cy=`` (px; default the image centre), ``:height=`` (m above the ground; default the scene's
+KITTI-like draw) and ``:pitch=`` (deg, positive = looking down; default 0), e.g.
+``1280x960:fx=900:b=0.25:height=2.0:pitch=2`` (a pitch needs a height). The spec is the rig's name. Its values are
+checked against ``SPEC_LIMITS`` (wider than the random rigs': a spec is a real camera someone
+owns, not a training draw), each error naming the field.
 """
 
 from __future__ import annotations
@@ -97,6 +105,10 @@ PRESETS: dict[str, Rig] = {
     "vga_b006": Rig("vga_b006", 640, 480, 380.0, 0.06, camera_height=0.8, pitch_deg=0.0),
 }
 RIG_NAMES = (*PRESETS, "random", "mixed")
+# what a rig spec (parse_rig) may hold: image side px, fx px, baseline m, camera height m, |pitch| deg
+SPEC_LIMITS = {"size": (64, 8192), "fx": (50.0, 20000.0), "b": (0.01, 5.0), "height": (0.2, 6.0), "pitch": 15.0}
+_SPEC_KEYS = ("fx", "b", "cx", "cy", "height", "pitch")
+SPEC_FORMAT = "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG]"
 # ``mixed``: a frame is the ``kitti`` preset with this probability, else a random rig: training that
 # keeps the benchmark camera in view while it learns the others (the KITTI rig's accuracy is a goal).
 MIXED_KITTI_SHARE = 0.5
@@ -123,8 +135,66 @@ def random_rig(rng: np.random.Generator) -> Rig:
     return Rig("random", w, h, fx, b, float(cx), float(cy), height, pitch)
 
 
+def parse_rig(text: str) -> Rig:
+    """The preset called ``text``, or the rig a spec ``WxH:fx=F:b=B[...]`` describes (module
+    docstring; the spec is its name). Raises ValueError naming the field for a malformed spec, a
+    value out of ``SPEC_LIMITS`` or an unknown name (``random`` / ``mixed`` are draws, not one
+    rig: :func:`frame_rig` takes them)."""
+    text = str(text).strip()
+    if text in PRESETS:
+        return PRESETS[text]
+    size, *fields = text.split(":")
+    if "x" not in size:
+        raise ValueError(f"unknown rig {text!r} (presets: {', '.join(PRESETS)}; or a spec {SPEC_FORMAT})")
+    try:
+        w, h = (int(v) for v in size.split("x"))
+    except ValueError:
+        raise ValueError(f"rig {text!r}: size {size!r} is not WxH in whole pixels") from None
+    lo, hi = SPEC_LIMITS["size"]
+    if not (lo <= w <= hi and lo <= h <= hi):
+        raise ValueError(f"rig {text!r}: size {w}x{h} outside {lo}..{hi} px per side")
+    vals: dict[str, float] = {}
+    for f in fields:
+        key, eq, val = f.partition("=")
+        if not eq or key not in _SPEC_KEYS:
+            raise ValueError(f"rig {text!r}: field {f!r} is not one of {', '.join(k + '=' for k in _SPEC_KEYS)}")
+        if key in vals:
+            raise ValueError(f"rig {text!r}: {key}= given twice")
+        try:
+            vals[key] = float(val)
+        except ValueError:
+            raise ValueError(f"rig {text!r}: {key}={val!r} is not a number") from None
+        if not math.isfinite(vals[key]):
+            raise ValueError(f"rig {text!r}: {key}={val!r} is not finite")
+    for key in ("fx", "b"):
+        if key not in vals:
+            raise ValueError(f"rig {text!r}: {key}= missing (a spec is {SPEC_FORMAT})")
+    for key, name, unit in (("fx", "focal length", "px"), ("b", "baseline", "m"), ("height", "camera height", "m")):
+        if key in vals and not SPEC_LIMITS[key][0] <= vals[key] <= SPEC_LIMITS[key][1]:
+            raise ValueError(f"rig {text!r}: {name} {key}={vals[key]:g} outside "
+                             f"{SPEC_LIMITS[key][0]:g}..{SPEC_LIMITS[key][1]:g} {unit}")
+    if abs(vals.get("pitch", 0.0)) > SPEC_LIMITS["pitch"]:
+        raise ValueError(f"rig {text!r}: pitch={vals['pitch']:g} deg outside +-{SPEC_LIMITS['pitch']:g} deg")
+    if "pitch" in vals and "height" not in vals:
+        raise ValueError(f"rig {text!r}: pitch= needs height= (without a height the scene draws the mount)")
+    for key, n in (("cx", w), ("cy", h)):
+        if key in vals and not 0.0 <= vals[key] <= n - 1:
+            raise ValueError(f"rig {text!r}: principal point {key}={vals[key]:g} outside the image (0..{n - 1} px)")
+    height = vals.get("height")
+    return Rig(text, w, h, vals["fx"], vals["b"], vals.get("cx"), vals.get("cy"), height,
+               None if height is None else vals.get("pitch", 0.0))
+
+
+def check_rig_name(name: str) -> str:
+    """``name`` if it names a rig or a draw (a preset, ``random``, ``mixed`` or a spec); else
+    ValueError (:func:`parse_rig`'s message)."""
+    if name not in ("random", "mixed"):
+        parse_rig(name)
+    return name
+
+
 def frame_rig(name: str, seed: int, index: int) -> Rig:
-    """The rig of frame ``index`` of dataset ``seed``: the preset ``name``, or for ``random``
+    """The rig of frame ``index`` of dataset ``seed``: the preset or spec ``name``, or for ``random``
     the frame's own draw (a pure function of (seed, index)); for ``mixed`` the ``kitti`` preset with
     probability :data:`MIXED_KITTI_SHARE`, else a random rig (another draw than ``random``'s)."""
     if name in ("random", "mixed"):
@@ -132,7 +202,4 @@ def frame_rig(name: str, seed: int, index: int) -> Rig:
         if name == "mixed" and rng.random() < MIXED_KITTI_SHARE:
             return PRESETS["kitti"]
         return random_rig(rng)
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ValueError(f"unknown rig {name!r} (choose from {', '.join(RIG_NAMES)})") from None
+    return parse_rig(name)

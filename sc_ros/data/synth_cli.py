@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", default=None, metavar="NAME",
                    help="camera rig: a preset (kitti, hd720_b012, fhd_b030, vga_b006), 'random' (a rig per "
                         "frame: size, focal length, baseline, principal point, camera height, pitch; "
-                        "sc_ros.data.rigs) or 'mixed' (half the frames kitti, half random); sets the image "
+                        "sc_ros.data.rigs), 'mixed' (half the frames kitti, half random) or your own rig "
+                        "as WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] (px, m, deg); sets the image "
                         "size, so not with --width/--height")
     p.add_argument("--preview", metavar="PNG", help="also write a PNG grid of frames with their labels drawn")
     p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview grid (default: 6)")
@@ -116,7 +117,7 @@ def _rig_info(name: str | None) -> dict | None:
     from sc_ros.data import rigs
 
     if name not in ("random", "mixed"):
-        return rigs.PRESETS[name].to_dict()
+        return rigs.parse_rig(name).to_dict()
     share = {"kitti_share": rigs.MIXED_KITTI_SHARE} if name == "mixed" else {}
     return {"name": name, **share, "sizes": [list(s) for s in rigs.RANDOM_SIZES], "fx_px": list(rigs.FX_RANGE),
             "hfov_deg": list(rigs.HFOV_RANGE_DEG), "baseline_m": list(rigs.BASELINE_RANGE),
@@ -139,10 +140,12 @@ def _validate(args) -> str | None:
     if not 0.0 <= args.val_fraction <= 1.0:
         return f"--val-fraction must be in [0, 1], got {args.val_fraction}"
     if args.rig is not None:
-        from sc_ros.data.rigs import RIG_NAMES
+        from sc_ros.data.rigs import RIG_NAMES, SPEC_FORMAT, check_rig_name
 
-        if args.rig not in RIG_NAMES:
-            return f"--rig: unknown rig {args.rig!r} (choose from {', '.join(RIG_NAMES)})"
+        try:
+            check_rig_name(args.rig)
+        except ValueError as e:
+            return f"--rig: {e} (names: {', '.join(RIG_NAMES)}; or a spec {SPEC_FORMAT})"
         if args.width is not None or args.height is not None:
             return "--rig sets the image size: leave out --width/--height"
         if args.calib_jitter:

@@ -1,10 +1,12 @@
 """``sc-ros eval-rigs``: one model, many stereo rigs — accuracy and depth error per rig.
 
-For every rig (the presets of :mod:`sc_ros.data.rigs` by default) it renders ``--frames``
-frames of ``--seed`` with the synthetic generator (KITTI object layout, under
-``OUT/<rig>/data``; reused when the folder holds the same rig, seed and frame count), runs the
-detector over them (result files under ``OUT/<rig>/pred``, as ``sc-ros detect`` writes them),
-evaluates with the KITTI metrics (:func:`sc_ros.eval.kitti.evaluate`) and prints one table:
+For every rig (the presets of :mod:`sc_ros.data.rigs` by default, or any preset or rig spec
+``WxH:fx=F:b=B[...]`` of :func:`sc_ros.data.rigs.parse_rig`, so users score their own camera) it
+renders ``--frames`` frames of ``--seed`` with the synthetic generator (KITTI object layout,
+under ``OUT/<rig>/data``, a spec's folder named by ``rig_folder``; reused when the folder holds
+the same rig, seed and frame count), runs the detector over them (result files under
+``OUT/<rig>/pred``, as ``sc-ros detect`` writes them), evaluates with the KITTI metrics
+(:func:`sc_ros.eval.kitti.evaluate`) and prints one table:
 
 - Car: AP_2D (IoU 0.7), AP_3D at IoU 0.7 and at 0.5; Pedestrian and Cyclist: AP_3D at 0.5;
   all Moderate, R40;
@@ -40,7 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from sc_ros.model.engines import PRECISIONS
 
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
-    p.add_argument("--rigs", default=",".join(PRESETS), help="comma-separated rig presets (default: %(default)s)")
+    p.add_argument("--rigs", default=",".join(PRESETS),
+                   help="comma-separated rig presets or specs WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] "
+                        "(px, m, deg) (default: %(default)s)")
     p.add_argument("--frames", type=int, default=40, help="frames per rig (default: 40)")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="scene seed, the same for every rig")
     p.add_argument("--out", default="out/eval_rigs", help="work folder (rendered data, result files)")
@@ -91,6 +95,12 @@ def depth_table(pairs: list[tuple[float, float]], fb: float, bins=DEPTH_BINS) ->
     return rows
 
 
+def rig_folder(name: str) -> str:
+    """The work-folder name of rig ``name``: a preset's name; a spec's with ':' -> '_' and '=' dropped
+    (``1280x960:fx=900:b=0.25`` -> ``1280x960_fx900_b0.25``)."""
+    return name.replace(":", "_").replace("=", "")
+
+
 def render_rig(folder: Path, rig: str, frames: int, seed: int, workers: int) -> None:
     """Render the rig's frames into ``folder`` unless it already holds exactly these."""
     info = folder / "synth.json"
@@ -117,7 +127,7 @@ def evaluate_rig(detector, rig_name: str, data: Path, pred: Path, quiet: bool = 
     from tqdm import tqdm
 
     from sc_ros.data.kitti import KittiObjectDataset
-    from sc_ros.data.rigs import PRESETS
+    from sc_ros.data.rigs import parse_rig
     from sc_ros.eval.kitti import evaluate
     from sc_ros.pipeline.detect_cli import write_results
 
@@ -136,10 +146,10 @@ def evaluate_rig(detector, rig_name: str, data: Path, pred: Path, quiet: bool = 
     res = evaluate(gts, dts, ("Car", "Pedestrian", "Cyclist"))
     cam = ds[0].camera
     fb = cam.fx * cam.baseline
-    rig = PRESETS.get(rig_name)
+    rig = parse_rig(rig_name)
     plan = detector.last_input
     return {
-        "rig": rig.to_dict() if rig else {"name": rig_name}, "frames": len(ds), "focal_baseline_px_m": fb,
+        "rig": rig.to_dict(), "frames": len(ds), "focal_baseline_px_m": fb,
         "network_input": list(plan.size) if plan else None,
         "budget_limited": bool(plan.budget_limited) if plan else False,
         "car_ap2d": _ap(res, "Car", "bbox", "official"), "car_ap3d_07": _ap(res, "Car", "3d", "official"),
@@ -165,7 +175,8 @@ def goals(rows: dict[str, dict]) -> dict:
 
 
 def format_table(rows: dict[str, dict]) -> str:
-    head = (f"{'rig':<12} {'f*b':>6} {'input':>9} {'Car 2D':>7} {'3D@.7':>6} {'3D@.5':>6} {'Ped.5':>6} "
+    wn = max([12] + [len(n) for n in rows])       # a spec is longer than a preset's name
+    head = (f"{'rig':<{wn}} {'f*b':>6} {'input':>9} {'Car 2D':>7} {'3D@.7':>6} {'3D@.5':>6} {'Ped.5':>6} "
             f"{'Cyc.5':>6} {'fps':>5}  median |dz| / sigma_z per depth bin (m)")
     lines = [head, "-" * len(head)]
     for name, r in rows.items():
@@ -173,22 +184,26 @@ def format_table(rows: dict[str, dict]) -> str:
         bins = "  ".join(
             f"{int(b['bin_m'][0])}-{int(b['bin_m'][1])}:" + (f"{b['median_abs_dz_m']:.2f}/{b['sigma_z_m']:.2f}"
                                                            if b["n"] else "-") for b in r["depth"])
-        lines.append(f"{name:<12} {r['focal_baseline_px_m']:6.0f} {inp:>9} {r['car_ap2d']:7.2f} "
+        lines.append(f"{name:<{wn}} {r['focal_baseline_px_m']:6.0f} {inp:>9} {r['car_ap2d']:7.2f} "
                      f"{r['car_ap3d_07']:6.2f} {r['car_ap3d_05']:6.2f} {r['ped_ap3d_05']:6.2f} "
                      f"{r['cyc_ap3d_05']:6.2f} {r['frames_per_s']:5.2f}  {bins}")
     return "\n".join(lines) + "\n"
 
 
 def run(args: argparse.Namespace) -> int:
-    from sc_ros.data.rigs import PRESETS
+    from sc_ros.data.rigs import parse_rig
     from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
     names = [n.strip() for n in args.rigs.split(",") if n.strip()]
-    bad = [n for n in names if n not in PRESETS]
-    if not names or bad:
-        print(f"error: --rigs: unknown rig(s) {', '.join(bad) or '(none given)'} "
-              f"(presets: {', '.join(PRESETS)})", file=sys.stderr)
+    if not names:
+        print("error: --rigs: no rig given", file=sys.stderr)
         return 2
+    for n in names:
+        try:
+            parse_rig(n)
+        except ValueError as e:
+            print(f"error: --rigs: {e}", file=sys.stderr)
+            return 2
     if args.frames < 1:
         print(f"error: --frames must be >= 1, got {args.frames}", file=sys.stderr)
         return 2
@@ -202,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     # taken after the inference engine has started its thread pools can deadlock in the child
     # (seen: the second rig's workers hung forever after the first rig's detection).
     for name in names:
-        render_rig(out / name / "data", name, args.frames, args.seed, args.workers)
+        render_rig(out / rig_folder(name) / "data", name, args.frames, args.seed, args.workers)
     try:
         det = StereoDetector(ckpt, device=args.device, precision=args.precision, **opts)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
@@ -210,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     rows = {}
     for name in names:
-        rows[name] = evaluate_rig(det, name, out / name / "data", out / name / "pred", quiet=False)
+        work = out / rig_folder(name)
+        rows[name] = evaluate_rig(det, name, work / "data", work / "pred", quiet=False)
     sys.stdout.write(format_table(rows))
     g = goals(rows)
     for name, v in g.items():
