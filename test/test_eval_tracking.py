@@ -11,7 +11,7 @@ import pytest
 
 from sc_ros.data.kitti_label import KittiLabel
 from sc_ros.data.kitti_tracking import format_tracking_line, pose_text, read_track_file, rows_by_frame
-from sc_ros.eval.tracking import evaluate_tracking, gt_velocities, velocity_pairs
+from sc_ros.eval.tracking import evaluate_tracking, gt_velocities, oracle_ids, velocity_pairs
 
 
 def _line(frame, tid, cls, box, z=20.0, score=None, vel=()):
@@ -62,6 +62,35 @@ def test_trackeval_hota_of_a_hand_made_pair(pair):
     assert r["Car"]["IDSW_per_100_gt_tracks"] == pytest.approx(100.0)
     assert r["Cyclist"]["HOTA"] == pytest.approx(100.0) and r["Cyclist"]["GT_IDs"] == 1
     assert r["Pedestrian"]["HOTA"] == pytest.approx(0.0) and r["Pedestrian"]["GT_IDs"] == 1
+
+
+def test_oracle_ids_give_each_detection_its_ground_truths_id(pair, tmp_path):
+    """The association bound on the hand-made pair: the car's four boxes (ids 10, 10, 11, 11) all
+    take GT id 1 (AssA 1, no switch; the FP at B stays: DetA 4/5, HOTA sqrt(0.8)); the box on the
+    van takes the van's id (a distractor, still removed); of a pedestrian reported twice in frame 5
+    (as a pedestrian and as a cyclist, same box) the pedestrian takes the GT id: Pedestrian DetA
+    1/2, AssA 1/2 (frame 6 is missed) -> HOTA 50 %."""
+    gt, pred = pair
+    extra = [_line(5, 30, "Pedestrian", A, score=0.7), _line(5, 31, "Cyclist", A, score=0.6)]
+    (pred / "0000.txt").write_text((pred / "0000.txt").read_text() + "\n".join(extra) + "\n")
+    out = oracle_ids(gt, pred, tmp_path / "oracle")
+    rows = rows_by_frame(read_track_file(out / "0000.txt"))
+    ids = {(f, r.label.type, tuple(r.label.bbox)): r.track_id for f, rs in rows.items() for r in rs}
+    assert [ids[(f, "Car", A)] for f in range(4)] == [1, 1, 1, 1] and ids[(0, "Car", C)] == 2
+    assert ids[(5, "Pedestrian", A)] == 4 and ids[(5, "Cyclist", B)] == 3
+    fresh = [ids[(0, "Car", B)], ids[(5, "Cyclist", A)]]
+    assert min(fresh) > 4 and len(set(fresh)) == 2                # above every GT id, unique
+    r = evaluate_tracking(gt, out)
+    assert r["Car"]["IDSW"] == 0 and r["Car"]["AssA"] == pytest.approx(100.0)
+    assert r["Car"]["HOTA"] == pytest.approx(100 * np.sqrt(0.8), abs=1e-6)
+    assert r["Pedestrian"]["HOTA"] == pytest.approx(50.0, abs=1e-6)
+    # the cyclist-class twin of the pedestrian is a Cyclist FP: DetA 2/3, AssA 1
+    assert r["Cyclist"]["HOTA"] == pytest.approx(100 * np.sqrt(2 / 3), abs=1e-6)
+    # the CLI's --oracle-ids prints the same
+    res = subprocess.run([sys.executable, "-m", "sc_ros.cli", "eval-tracking", "--gt", str(gt), "--pred", str(pred),
+                          "--oracle-ids", "--classes", "Car"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert f"{100 * np.sqrt(0.8):.2f}" in res.stdout
 
 
 def test_eval_tracking_cli_prints_and_writes_json(pair, tmp_path):

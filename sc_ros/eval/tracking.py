@@ -19,6 +19,15 @@ frames (one-sided at the ends of its track) in the world frame of the ego poses
 (``pose/SSSS.txt``), expressed in the frame's camera axes: velocity over ground; without poses,
 or with ``relative=True``, the difference of its camera-frame positions (velocity relative to the
 camera). Errors are ground-plane (x, z) vector differences in m/s.
+
+Association bound (``oracle_ids``, ``sc-ros eval-tracking --oracle-ids``): per-frame detections
+(e.g. the ``detections/`` files of ``sc-ros detect --track``) each given the id of the ground
+truth it overlaps (2D IoU >= 0.5, classes of one ``ORACLE_GROUPS`` group, one detection per
+ground truth per frame by the Hungarian method on IoU, a detection of the ground truth's own
+class before one of another class of its group; the rest fresh ids) and scored like
+results: the HOTA / AssA / ID switches of a tracker that associates perfectly and publishes
+every detection, in every frame and from the first. No tracker that only links these detections
+gets past it, so it separates what the detector limits from what the tracker does.
 """
 
 from __future__ import annotations
@@ -33,15 +42,19 @@ from scipy.optimize import linear_sum_assignment
 from sc_ros.data.kitti import KittiDataError
 from sc_ros.data.kitti_tracking import (
     DEFAULT_FPS,
+    format_tracking_line,
     read_poses,
     read_track_file,
     rows_by_frame,
     sequence_ids,
     tracking_root,
+    write_text_file,
 )
 from sc_ros.geometry.iou import iou_2d
 
 CLASSES = ("Car", "Pedestrian", "Cyclist")
+# classes a detection may take a ground-truth id from (the detector confuses within a group)
+ORACLE_GROUPS = (("Car", "Van", "Truck"), ("Pedestrian", "Person_sitting", "Cyclist"))
 MOVING_MPS = 0.5        # ground truth faster than this is "moving"
 STATIONARY_MPS = 0.05   # ... slower than this is "stationary"
 NEAR_M = 30.0           # "within 30 m": camera depth z
@@ -242,6 +255,44 @@ def velocity_summary(pairs: dict) -> dict:
             "median_speed_stationary_within_30m_mps": med(pairs["speed"][st & near]),
             "pairs_moving": int(mv.sum()), "pairs_moving_within_30m": int((mv & near).sum()),
             "pairs_stationary": int(st.sum()), "pairs": int(len(pairs["error"]))}
+
+
+def oracle_ids(gt_root: str | os.PathLike, det_dir: str | os.PathLike, out_dir: str | os.PathLike,
+               seqs: list[str] | None = None, min_iou: float = 0.5) -> Path:
+    """Write ``out_dir/SSSS.txt``: the detections of ``det_dir/SSSS.txt`` with ground-truth ids
+    (module docstring, "Association bound"); a detection that takes none gets an id above every
+    ground-truth id, unique over the sequence. Returns ``out_dir``."""
+    gt = tracking_root(gt_root)
+    seqs = seqs or sequence_ids(gt)
+    group = {c: k for k, g in enumerate(ORACLE_GROUPS) for c in g}
+    out = Path(out_dir)
+    for s in seqs:
+        gt_rows = rows_by_frame(read_track_file(gt / "label_02" / f"{s}.txt"))
+        dp = Path(det_dir) / f"{s}.txt"
+        det_rows = rows_by_frame(read_track_file(dp)) if dp.is_file() else {}
+        fresh = 1 + max([r.track_id for rows in gt_rows.values() for r in rows] + [0])
+        lines = []
+        for f in sorted(det_rows):
+            d = det_rows[f]
+            g = [r for r in gt_rows.get(f, []) if r.label.type in group]
+            ids = [-1] * len(d)
+            if g:
+                iou = iou_2d(np.array([r.label.bbox for r in d]), np.array([r.label.bbox for r in g]))
+                same = np.array([[group.get(a.label.type, -1) == group[b.label.type] for b in g] for a in d])
+                exact = np.array([[a.label.type == b.label.type for b in g] for a in d])
+                ok = same & (iou >= min_iou)
+                # the detection of the ground truth's own class first (a person reported as a
+                # pedestrian and as a cyclist: the pedestrian keeps the id), then the larger IoU
+                for i, j in zip(*linear_sum_assignment(-np.where(ok, iou + exact, 0.0))):
+                    if ok[i, j]:
+                        ids[i] = g[j].track_id
+            for r, k in zip(d, ids):
+                if k < 0:
+                    k, fresh = fresh, fresh + 1
+                extra = () if r.velocity is None else tuple(r.velocity)
+                lines.append(format_tracking_line(f, k, r.label, extra))
+        write_text_file(out / f"{s}.txt", "".join(ln + "\n" for ln in lines))
+    return out
 
 
 def evaluate_tracking(gt_root, pred_dir, classes=CLASSES, seqs=None, relative: bool = False) -> dict:

@@ -32,12 +32,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seqs", default=None, help="comma-separated sequence ids (default: every GT sequence)")
     p.add_argument("--relative-velocity", action="store_true",
                    help="compare with velocities relative to the camera (results tracked without ego poses)")
+    p.add_argument("--oracle-ids", action="store_true",
+                   help="--pred holds per-frame detections (detect --track's detections/): score them with the "
+                        "id of the ground truth each overlaps (2D IoU >= 0.5), the bound of a tracker that "
+                        "associates perfectly")
     p.add_argument("--json", metavar="OUT", help="write the metrics as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
+    import tempfile
+
     from sc_ros.data.kitti import KittiDataError
-    from sc_ros.eval.tracking import evaluate_tracking
+    from sc_ros.eval.tracking import evaluate_tracking, oracle_ids
 
     classes = [c.strip() for c in args.classes.split(",") if c.strip()]
     bad = [c for c in classes if c not in CLASSES]
@@ -46,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     seqs = [s.strip() for s in args.seqs.split(",")] if args.seqs else None
     try:
-        res = evaluate_tracking(args.gt, args.pred, classes, seqs, args.relative_velocity)
+        with tempfile.TemporaryDirectory(prefix="sc_ros_oracle.") as tmp:
+            pred = oracle_ids(args.gt, args.pred, tmp, seqs) if args.oracle_ids else args.pred
+            res = evaluate_tracking(args.gt, pred, classes, seqs, args.relative_velocity)
     except (KittiDataError, OSError) as e:
         print(f"sc-ros eval-tracking: error: {e}", file=sys.stderr)
         return 2
