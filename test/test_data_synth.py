@@ -75,7 +75,9 @@ def test_vehicle_left_right_edges_match_projected_box(res, frames):
     for fr, lab, oid in cases:
         sil = fr.silhouettes[oid]
         ext = _extent(sil.mask) + [sil.x0, sil.y0, sil.x0, sil.y0]
-        assert abs(ext[0] - lab.bbox[0]) <= 1.0 and abs(ext[2] - lab.bbox[2]) <= 1.0, (lab.bbox, ext)
+        # the first / last pixel whose centre the body covers: up to one pixel inside the box
+        # edge, plus the few hundredths of a pixel by which a body's corner sits inside its box
+        assert abs(ext[0] - lab.bbox[0]) <= 1.1 and abs(ext[2] - lab.bbox[2]) <= 1.1, (lab.bbox, ext)
         assert ext[1] >= lab.bbox[1] - 1.0 and ext[3] <= lab.bbox[3] + 1.0
 
 
@@ -217,3 +219,49 @@ def test_scene_statistics_are_kitti_like(frames):
         iou = iou_bev(boxes, boxes)
         np.fill_diagonal(iou, 0.0)
         assert iou.max() == 0.0
+
+
+def test_supersampled_pixels_integrate_over_their_area(res):
+    """``supersample`` (render.py, "Pixels"): a box's front face whose left edge lies a quarter
+    pixel inside a pixel column covers 3/4 of that pixel. Rendered from 4 x 4 samples the pixel
+    is 3/4 face and 1/4 sky (the sky of an object scene is uniform along a row); from one
+    sample at the pixel centre it is all face. Labels, ids and silhouettes are those of a 1x
+    render: the same labels, ids equal except at edges."""
+    cam = res.camera
+    fx, zf = cam.fx, 10.0 - 3.9 / 2                       # the face towards the camera, 8.05 m
+    P = cam.P_left
+
+    def u_of(x):                                          # image column of the face's left edge
+        h = P @ np.array([x - 0.8, 1.0, zf, 1.0])
+        return h[0] / h[2]
+
+    c = int(round(u_of(0.0)))
+    x = (c - 0.25 - u_of(0.0)) * zf / fx                  # edge at c - 0.25: pixel c is 3/4 face
+    assert u_of(x) == pytest.approx(c - 0.25, abs=1e-3)
+    scene, rng = _scene(res, [("Box", (1.5, 1.6, 3.9), (x, 10.0), np.pi / 2)])
+    frs = {k: frame_from_scene(scene, np.random.default_rng(0), res, "000000",
+                               SynthConfig(width=CFG.width, height=CFG.height, sensor_effects=False, supersample=k))
+           for k in (1, 4)}
+    lab = frs[1].sample.labels[0]
+    rows = slice(int(lab.bbox[1]) + 3, int(0.5 * (lab.bbox[1] + lab.bbox[3])))   # upper half: face beside sky
+
+    def coverage(img):
+        g = img[rows].astype(np.float64).mean(axis=(0, 2))        # mean over the rows and colours
+        sky, face = g[c - 2], g[c + 1:c + 4].mean()
+        assert abs(face - sky) > 30, (face, sky)                  # enough contrast to measure
+        return (g[c] - sky) / (face - sky)
+
+    assert coverage(frs[4].sample.left) == pytest.approx(0.75, abs=0.1)
+    assert coverage(frs[1].sample.left) == pytest.approx(1.0, abs=0.1)
+    a, b = frs[1], frs[4]
+    assert [(lb.type, tuple(lb.bbox), lb.occluded) for lb in a.sample.labels] == \
+        [(lb.type, tuple(lb.bbox), lb.occluded) for lb in b.sample.labels]
+    assert a.left_ids.shape == b.left_ids.shape == (CFG.height, CFG.width)
+    diff = a.left_ids != b.left_ids
+    assert diff.sum() < 0.05 * (a.left_ids > 0).sum()           # edges only
+    oid = a.label_obj[0]
+    sa, sb = a.silhouettes[oid], b.silhouettes[oid]
+    assert abs(sa.x0 - sb.x0) <= 1 and abs(sa.y0 - sb.y0) <= 1 and abs(sa.count() - sb.count()) < 0.05 * sa.count()
+    assert b.visible_px[0] == int((b.left_ids == oid).sum())     # labels count the 1x ids
+    with pytest.raises(ValueError, match="supersample"):
+        frame_from_scene(scene, rng, res, "000000", SynthConfig(width=CFG.width, height=CFG.height, supersample=0))

@@ -370,19 +370,23 @@ def test_the_shipped_model_finds_pedestrians_and_cyclists(detector):
 
 def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames):
     """``class_score_thresholds`` replaces ``score_threshold`` for the classes it names: cars
-    held to 0.6 keep exactly the cars of the default run that score 0.6 or more (the text form
-    a ROS parameter carries), and "" restores the model's own thresholds."""
+    held to a threshold between two of the default run's car scores keep exactly the cars of
+    the default run that score that much or more (the text form a ROS parameter carries), and
+    "" restores the model's own thresholds."""
     s = frames[1]
     detector.set_options(unrefined_score_factor=1.0, depth_confidence=0.0)  # compare centre scores
     try:
         base = detector.detect(s.left, s.right, s.camera)
-        detector.set_options(class_score_thresholds="Car=0.6")
+        cars = sorted(o.score for o in base if o.cls == "Car")
+        assert len(cars) >= 2 and cars[-1] - cars[0] > 0.05, cars
+        t = round(0.5 * (cars[-2] + cars[-1]) if cars[-1] - cars[-2] > 0.01 else 0.5 * (cars[0] + cars[-1]), 3)
+        detector.set_options(class_score_thresholds=f"Car={t}")
         strict = detector.detect(s.left, s.right, s.camera)
-        assert detector.options["class_score_thresholds"] == {"Car": 0.6}
+        assert detector.options["class_score_thresholds"] == {"Car": t}
     finally:
         detector.set_options(class_score_thresholds="", unrefined_score_factor=0.7, depth_confidence=DEPTH_CONFIDENCE)
     assert detector.options["class_score_thresholds"] == dict(detector.cfg.class_thresholds)
-    want = sorted((o.cls, o.score) for o in base if o.cls != "Car" or o.score >= 0.6)
+    want = sorted((o.cls, o.score) for o in base if o.cls != "Car" or o.score >= t)
     assert sorted((o.cls, o.score) for o in strict) == want
     assert 0 < sum(o.cls == "Car" for o in strict) < sum(o.cls == "Car" for o in base)
     with pytest.raises(ValueError, match="CLASS=SCORE"):

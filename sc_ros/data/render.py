@@ -5,6 +5,22 @@ Both views rasterise the same 3D polygons through their own full 3x4 ``P`` (``P_
 construction. Lighting: Lambert (ambient + sun) per face, cast and contact shadows on the
 ground; then per-view optics blur, exposure/gain and sensor noise (from a precomputed noise
 pool, so the per-frame cost is one OpenCV call).
+
+Pixels (``supersample``). With ``supersample`` = 1 each pixel shows the polygon that covers its
+centre: an edge moves in whole pixels, in each view on its own. A camera integrates light over
+the pixel's area, so an edge a quarter pixel further moves a quarter of its contrast into the
+next pixel; with hard edges the disparity of an edge is rounded, and dense alignment, which
+matches to a fraction of a pixel, stops there. Measured (session 19, 60 frames of seed 559,
+ground-truth car boxes started 4 % off in depth): median disparity error of the aligned depth
+0.12-0.19 px at 1x, 0.06-0.13 px from 2x2 samples per pixel; at 30-40 m 0.36 -> 0.20 m, at 40-60
+m 1.05 -> 0.47 m. ``supersample`` = k renders both views at k times the size (each pixel a k x k
+grid of samples, ``P`` scaled about pixel centres) and averages each k x k block (area
+integration, ``cv2.INTER_AREA``); object ids and inverse depth are the sample nearest each
+pixel's centre, silhouettes likewise, so the labels count pixels as a 1x render would. With an
+odd k (the generator's default is 3) that sample *is* the pixel centre: ids, inverse depth and
+silhouettes are a 1x render's; with an even k they sit 1/(2k) px off it. Level of detail is
+judged on the 1x camera (the same faces at every k). Cost: k^2 the raster work (a KITTI-size
+frame in about 0.06 / 0.11 / 0.25 s at k = 1 / 2 / 3 on this 2-core EPYC, scene sampling included).
 """
 
 from __future__ import annotations
@@ -19,6 +35,7 @@ from sc_ros.data.raster import FaceSet, Silhouette, ViewBuffers, render_view
 from sc_ros.data.scene import Scene
 from sc_ros.data.textures import TextureBank
 from sc_ros.geometry.box3d import corners
+from sc_ros.geometry.camera import StereoCamera
 
 _NOISE_SD = 20.0  # std of the precomputed noise pool (grey levels), centred on 128
 LOD_PX = 30.0     # objects shorter than this (pixels) are drawn without detail faces
@@ -137,9 +154,37 @@ def _shadow_painter(polys, P: np.ndarray, width: int, height: int):
     return paint
 
 
-def render_scene(scene: Scene, bank: TextureBank) -> StereoRender:
-    """Rasterise both views of ``scene`` (no sensor effects; see ``finish_image``)."""
-    cam = scene.camera
+def _scaled_camera(cam: StereoCamera, k: int) -> StereoCamera:
+    """``cam`` at k times the size, pixel centres kept: pixel u of ``cam`` spans samples
+    k u .. k u + k - 1, whose centres average to k u + (k - 1) / 2."""
+    S = np.array([[k, 0.0, (k - 1) / 2.0], [0.0, k, (k - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return StereoCamera(S @ cam.P_left, S @ cam.P_right, k * cam.width, k * cam.height)
+
+
+def _downsample(v: ViewBuffers, k: int, width: int, height: int) -> ViewBuffers:
+    """A k-times view as the 1x view: colour averaged over each k x k block, ids and inverse
+    depth the sample nearest the pixel centre (offset k // 2)."""
+    c = k // 2
+    img = cv2.resize(v.image, (width, height), interpolation=cv2.INTER_AREA)
+    return ViewBuffers(img, np.ascontiguousarray(v.inv_depth[c::k, c::k]), np.ascontiguousarray(v.ids[c::k, c::k]))
+
+
+def _downsample_silhouette(sil: Silhouette, k: int) -> Silhouette:
+    """The silhouette's samples at the pixel centres (offset k // 2), in 1x pixel coordinates."""
+    c = k // 2
+    sx, sy = (c - sil.x0) % k, (c - sil.y0) % k          # first local sample on the centre grid
+    mask = np.ascontiguousarray(sil.mask[sy::k, sx::k])
+    return Silhouette((sil.x0 + sx - c) // k, (sil.y0 + sy - c) // k, mask)
+
+
+def render_scene(scene: Scene, bank: TextureBank, supersample: int = 1) -> StereoRender:
+    """Rasterise both views of ``scene`` (no sensor effects; see ``finish_image``), each pixel
+    from ``supersample`` x ``supersample`` samples (module docstring, "Pixels")."""
+    k = int(supersample)
+    if k < 1:
+        raise ValueError(f"supersample must be >= 1, got {supersample}")
+    cam1 = scene.camera
+    cam = cam1 if k == 1 else _scaled_camera(cam1, k)
     faces, ramps = assemble(scene)
     faces.shade = _shade(faces, scene)
     gain = np.asarray(scene.light.white, np.float64) * scene.light.exposure
@@ -147,7 +192,7 @@ def render_scene(scene: Scene, bank: TextureBank) -> StereoRender:
     # Level of detail: decals and small parts only for objects taller than LOD_PX pixels.
     big = np.zeros(max([o.obj_id for o in scene.objects], default=0) + 1, bool)
     for o in scene.objects:
-        big[o.obj_id] = cam.fy * o.dims[0] / max(o.location[2], 0.1) >= LOD_PX
+        big[o.obj_id] = cam1.fy * o.dims[0] / max(o.location[2], 0.1) >= LOD_PX
     draw = ~faces.detail | big[faces.obj]
     sky = _sky(scene, cam.P_left, cam.width, cam.height)  # rectified views share the sky
     sil: dict[int, Silhouette] = {}
@@ -156,6 +201,9 @@ def render_scene(scene: Scene, bank: TextureBank) -> StereoRender:
         views.append(render_view(faces, P, cam.width, cam.height, ramps, gain, bank.tiles, bank.means, sky,
                                  after_background=_shadow_painter(polys, P, cam.width, cam.height),
                                  silhouettes=s, draw=draw))
+    if k > 1:
+        views = [_downsample(v, k, cam1.width, cam1.height) for v in views]
+        sil = {o: _downsample_silhouette(m, k) for o, m in sil.items()}
     return StereoRender(views[0], views[1], sil, faces)
 
 

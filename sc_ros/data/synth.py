@@ -61,6 +61,11 @@ class SynthConfig:
     # KITTI-like camera at width x height (with calib_jitter). A rig sets the image size, the
     # camera and the mount (camera height, pitch); width/height are then ignored.
     rig: str | None = None
+    # Samples per pixel side (render.py, "Pixels"): k x k samples averaged per pixel (area
+    # integration, as a camera does: an edge a fraction of a pixel further moves that fraction
+    # of its contrast). 1 = the polygon at each pixel centre: hard edges whose disparity is
+    # rounded, the generator until session 19 (2026-12-23); its datasets are reproduced with 1.
+    supersample: int = 3
 
 
 def synth_camera(width: int = KITTI_WIDTH, height: int = KITTI_HEIGHT, rng: np.random.Generator | None = None,
@@ -195,7 +200,7 @@ def frame_from_scene(scene: S.Scene, rng: np.random.Generator, res: Resources, i
                      config: SynthConfig | None = None) -> SynthFrame:
     """Render ``scene`` (both views), add sensor effects and derive its labels."""
     cfg = config or SynthConfig()
-    rr = R.render_scene(scene, res.bank)
+    rr = R.render_scene(scene, res.bank, cfg.supersample)
     L = scene.light
     if cfg.sensor_effects:
         left = R.finish_image(rr.left.image, rng, res.noise, L.noise_sd, L.blur_sigma, 1.0)

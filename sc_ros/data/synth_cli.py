@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "sc_ros.data.rigs), 'mixed' (half the frames kitti, half random) or your own rig "
                         "as WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] (px, m, deg); sets the image "
                         "size, so not with --width/--height")
+    p.add_argument("--supersample", type=int, default=3, metavar="K",
+                   help="samples per pixel side: K x K samples averaged per pixel (area integration, as a camera "
+                        "does: sub-pixel edges; about K^2 the raster time); 1 = the polygon at each pixel "
+                        "centre, the generator until 2026-12-23 (default: 3)")
     p.add_argument("--preview", metavar="PNG", help="also write a PNG grid of frames with their labels drawn")
     p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview grid (default: 6)")
     p.add_argument("--calib-jitter", type=float, default=0.0,
@@ -87,7 +91,8 @@ def _config(args):
     from sc_ros.data.synth import SynthConfig
 
     return SynthConfig(width=args.width or 1242, height=args.height or 375, calib_jitter=args.calib_jitter,
-                       calib_per_frame=args.calib_per_frame, rig=args.rig, scene=scene_config(args.scene))
+                       calib_per_frame=args.calib_per_frame, rig=args.rig, scene=scene_config(args.scene),
+                       supersample=args.supersample)
 
 
 _WORKER: dict = {}
@@ -155,6 +160,8 @@ def _validate(args) -> str | None:
         return f"--width/--height too small ({w}x{h}, need at least 64x32)"
     if args.workers < 1:
         return f"--workers must be >= 1, got {args.workers}"
+    if not 1 <= args.supersample <= 4:
+        return f"--supersample must be in 1..4, got {args.supersample}"
     if not 0.0 <= args.calib_jitter < 0.2:
         return f"--calib-jitter must be in [0, 0.2), got {args.calib_jitter}"
     if args.sequence < 0:
@@ -217,6 +224,7 @@ def run(args) -> int:
             "height": size[1], "rig": rig, "val_fraction": args.val_fraction,
             "calib_jitter": args.calib_jitter,
             "calib_per_frame": bool(args.calib_per_frame), "scene": dataclasses.asdict(cfg.scene),
+            "supersample": cfg.supersample,
             "train": len(train), "val": len(val), "labels": stats}
     fd, tmp = tempfile.mkstemp(prefix=".synth.", suffix=".tmp", dir=out)
     with os.fdopen(fd, "w") as fh:

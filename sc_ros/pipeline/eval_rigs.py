@@ -51,6 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the table and details as JSON")
     p.add_argument("--max-input-pixels", type=int, default=None, help="detector pixel budget (default: its own)")
     p.add_argument("--workers", type=int, default=2, help="processes that render frames (default: 2)")
+    p.add_argument("--supersample", type=int, default=3, metavar="K",
+                   help="render each pixel from K x K samples (sc-ros synth --supersample; default: 3; 1 = the "
+                        "hard-edged generator of the figures before 2026-12-23)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", choices=PRECISIONS, default="auto", help="int8: OpenVINO only")
 
@@ -101,19 +104,21 @@ def rig_folder(name: str) -> str:
     return name.replace(":", "_").replace("=", "")
 
 
-def render_rig(folder: Path, rig: str, frames: int, seed: int, workers: int) -> None:
+def render_rig(folder: Path, rig: str, frames: int, seed: int, workers: int, supersample: int = 3) -> None:
     """Render the rig's frames into ``folder`` unless it already holds exactly these."""
     info = folder / "synth.json"
     if info.is_file():
         old = json.loads(info.read_text())
-        if old.get("seed") == seed and old.get("frames") == frames and (old.get("rig") or {}).get("name") == rig:
+        if (old.get("seed") == seed and old.get("frames") == frames and (old.get("rig") or {}).get("name") == rig
+                and old.get("supersample", 1) == supersample):
             return
     from sc_ros.data import synth_cli
 
     p = argparse.ArgumentParser()
     synth_cli.add_arguments(p)
     args = p.parse_args(["--out", str(folder), "--frames", str(frames), "--seed", str(seed), "--rig", rig,
-                         "--val-fraction", "1.0", "--workers", str(workers), "--force"])
+                         "--val-fraction", "1.0", "--workers", str(workers), "--supersample", str(supersample),
+                         "--force"])
     if synth_cli.run(args) != 0:
         raise RuntimeError(f"rendering rig {rig} failed")
 
@@ -207,6 +212,9 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         print(f"error: --frames must be >= 1, got {args.frames}", file=sys.stderr)
         return 2
+    if not 1 <= args.supersample <= 4:
+        print(f"error: --supersample must be in 1..4, got {args.supersample}", file=sys.stderr)
+        return 2
     opts = {} if args.max_input_pixels is None else {"max_input_pixels": int(args.max_input_pixels)}
     ckpt = Path(args.checkpoint or default_model_path())
     if not ckpt.is_file():
@@ -217,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
     # taken after the inference engine has started its thread pools can deadlock in the child
     # (seen: the second rig's workers hung forever after the first rig's detection).
     for name in names:
-        render_rig(out / rig_folder(name) / "data", name, args.frames, args.seed, args.workers)
+        render_rig(out / rig_folder(name) / "data", name, args.frames, args.seed, args.workers, args.supersample)
     try:
         det = StereoDetector(ckpt, device=args.device, precision=args.precision, **opts)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
@@ -234,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: depth within 2 sigma_z in every bin: {v['depth_within_2_sigma']}{extra}")
     if args.json:
         doc = {"checkpoint": str(args.checkpoint or default_model_path()), "seed": args.seed, "frames": args.frames,
-               "rigs": rows, "goals": g}
+               "supersample": args.supersample, "rigs": rows, "goals": g}
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
