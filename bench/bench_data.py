@@ -6,6 +6,9 @@ Records (medians over frames; one core: OpenCV limited to one thread):
 - ``data.synth_write_frames_per_s``: generation plus writing the KITTI files (2 PNGs, label,
   calib), the rate of ``sc-ros synth`` per worker process.
 - ``data.kitti_read_frames_per_s``: reading a written sample back (2 PNGs, label, calib).
+- ``data.synth_frames_per_s_supersample1``: in-memory generation with one sample per pixel (the
+  generator before its 3 x 3 area integration of 2026-12-23, render.py "Pixels"), interleaved
+  with the default frame by frame: the cost of the integration as a same-run ratio.
 """
 
 from __future__ import annotations
@@ -19,14 +22,18 @@ import cv2
 
 from bench.common import record, write_results
 from sc_ros.data.kitti import KittiObjectDataset, write_sample
-from sc_ros.data.synth import SynthStereoSource
+from sc_ros.data.synth import SynthConfig, SynthStereoSource
 
 
 def main(n_frames: int = 40) -> list[dict]:
     cv2.setNumThreads(1)
     src = SynthStereoSource(seed=0, n_frames=n_frames + 1, width=1242, height=375)
     src[n_frames]  # builds the dataset-wide texture / model bank (once per dataset)
+    one = SynthStereoSource(seed=0, n_frames=n_frames + 1, width=1242, height=375,
+                            config=SynthConfig(supersample=1))
+    one[n_frames]
     gen = []
+    gen1 = []
     cpu = []
     objs = []
     for i in range(n_frames):
@@ -35,6 +42,9 @@ def main(n_frames: int = 40) -> list[dict]:
         gen.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         objs.append(sum(lab.type != "DontCare" for lab in s.labels))
+        t0 = time.perf_counter()
+        one[i]
+        gen1.append(time.perf_counter() - t0)
     with tempfile.TemporaryDirectory() as tmp:
         wr = []
         for i in range(n_frames // 2):
@@ -57,6 +67,9 @@ def main(n_frames: int = 40) -> list[dict]:
         record("data.synth_frames_per_s_cpu", 1.0 / statistics.median(cpu), "frames/s", better="higher",
                baseline="data.synth_frames_per_s", cpu_median_ms=statistics.median(cpu) * 1e3,
                note="1 / median process CPU time per frame: the one-core rate without other load"),
+        record("data.synth_frames_per_s_supersample1", 1.0 / statistics.median(gen1), "frames/s", better="higher",
+               median_ms=statistics.median(gen1) * 1e3, ratio_default_to_this=statistics.median(gen1) / med,
+               note="one sample per pixel (hard edges), interleaved with the default's frames"),
         record("data.synth_write_frames_per_s", 1.0 / statistics.median(wr), "frames/s", better="higher",
                median_ms=statistics.median(wr) * 1e3, png_compression=1),
         record("data.kitti_read_frames_per_s", 1.0 / statistics.median(rd), "frames/s", better="higher",

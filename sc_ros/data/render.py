@@ -17,10 +17,11 @@ m 1.05 -> 0.47 m. ``supersample`` = k renders both views at k times the size (ea
 grid of samples, ``P`` scaled about pixel centres) and averages each k x k block (area
 integration, ``cv2.INTER_AREA``); object ids and inverse depth are the sample nearest each
 pixel's centre, silhouettes likewise, so the labels count pixels as a 1x render would. With an
-odd k (the generator's default is 3) that sample *is* the pixel centre: ids, inverse depth and
-silhouettes are a 1x render's; with an even k they sit 1/(2k) px off it. Level of detail is
-judged on the 1x camera (the same faces at every k). Cost: k^2 the raster work (a KITTI-size
-frame in about 0.06 / 0.11 / 0.25 s at k = 1 / 2 / 3 on this 2-core EPYC, scene sampling included).
+odd k (the generator's default is 3) that sample *is* the pixel centre (a 1x render's polygon
+fill also takes pixels an edge only grazes, up to half a pixel more); with an even k it sits
+1/(2k) px off it. Level of detail is judged on the 1x camera (the same faces at every k). Cost:
+k^2 the raster work (a KITTI-size frame in about 0.06 / 0.11 / 0.25 s at k = 1 / 2 / 3 on this
+2-core EPYC, scene sampling included).
 """
 
 from __future__ import annotations
