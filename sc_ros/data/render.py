@@ -11,9 +11,9 @@ centre: an edge moves in whole pixels, in each view on its own. A camera integra
 the pixel's area, so an edge a quarter pixel further moves a quarter of its contrast into the
 next pixel; with hard edges the disparity of an edge is rounded, and dense alignment, which
 matches to a fraction of a pixel, stops there. Measured (session 19, 60 frames of seed 559,
-ground-truth car boxes started 4 % off in depth): median disparity error of the aligned depth
-0.12-0.19 px at 1x, 0.06-0.13 px from 2x2 samples per pixel; at 30-40 m 0.36 -> 0.20 m, at 40-60
-m 1.05 -> 0.47 m. ``supersample`` = k renders both views at k times the size (each pixel a k x k
+ground-truth car boxes started 4 % off in depth and aligned): median depth error at 10-20 /
+30-40 / 40-60 m 0.055 / 0.35 / 0.99 m with one sample per pixel, 0.031 / 0.13 / 0.42 m with
+3 x 3 (2 x 2: 0.032 / 0.17 / 0.55). ``supersample`` = k renders both views at k times the size (each pixel a k x k
 grid of samples, ``P`` scaled about pixel centres) and averages each k x k block (area
 integration, ``cv2.INTER_AREA``); object ids and inverse depth are the sample nearest each
 pixel's centre, silhouettes likewise, so the labels count pixels as a 1x render would. With an
