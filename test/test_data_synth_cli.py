@@ -81,6 +81,16 @@ def test_synth_rig_presets_and_random_rigs(tmp_path, capsys):
     assert rec["name"] == spec and rec["camera_height"] == 0.6 and rec["pitch_deg"] == 0.0
     assert main(["synth", "--frames", "1", "--rig", "800x600:fx=500:b=0", "--out", str(tmp_path / "y")]) == 2
     assert "baseline b=0 outside" in capsys.readouterr().err
+    # --supersample: recorded in synth.json (3 by default), 1 = one sample per pixel, out of range refused
+    assert json.loads((tmp_path / "v" / "synth.json").read_text())["supersample"] == 3
+    assert main(["synth", "--frames", "1", "--seed", "3", "--supersample", "1", "--out", str(tmp_path / "one")]) == 0
+    one = KittiObjectDataset(tmp_path / "one", split=None, classes=None)[0]
+    from sc_ros.data.synth import SynthConfig, generate_frame
+
+    assert np.array_equal(one.left, generate_frame(3, 0, SynthConfig(supersample=1)).sample.left)
+    assert json.loads((tmp_path / "one" / "synth.json").read_text())["supersample"] == 1
+    assert main(["synth", "--frames", "1", "--supersample", "9", "--out", str(tmp_path / "z")]) == 2
+    assert "--supersample must be in 1..4" in capsys.readouterr().err
 
 
 def test_synth_scene_knobs(tmp_path, capsys):
