@@ -187,9 +187,16 @@ def parse_rig(text: str) -> Rig:
 
 def check_rig_name(name: str) -> str:
     """``name`` if it names a rig or a draw (a preset, ``random``, ``mixed`` or a spec); else
-    ValueError (:func:`parse_rig`'s message)."""
-    if name not in ("random", "mixed"):
+    ValueError: :func:`parse_rig`'s message, with the draws among the names of an unknown one."""
+    if name in ("random", "mixed"):
+        return name
+    try:
         parse_rig(name)
+    except ValueError as e:
+        if str(e).startswith("unknown rig"):
+            raise ValueError(f"unknown rig {name!r} (choose from {', '.join(RIG_NAMES)}; or a spec {SPEC_FORMAT})"
+                             ) from None
+        raise
     return name
 
 

@@ -139,18 +139,28 @@ def split_ids(n: int, val_fraction: float, seed: int) -> tuple[list[str], list[s
     return [x for i, x in enumerate(ids) if i not in val], [x for i, x in enumerate(ids) if i in val]
 
 
+MAX_SUPERSAMPLE = 4     # 16 x 16 the raster work of one sample per pixel
+
+
+def check_supersample(k: int) -> str | None:
+    """The error message for a ``--supersample`` outside 1..MAX_SUPERSAMPLE, else None."""
+    if not 1 <= k <= MAX_SUPERSAMPLE:
+        return f"--supersample must be in 1..{MAX_SUPERSAMPLE}, got {k}"
+    return None
+
+
 def _validate(args) -> str | None:
     if args.frames < 1:
         return f"--frames must be >= 1, got {args.frames}"
     if not 0.0 <= args.val_fraction <= 1.0:
         return f"--val-fraction must be in [0, 1], got {args.val_fraction}"
     if args.rig is not None:
-        from sc_ros.data.rigs import RIG_NAMES, SPEC_FORMAT, check_rig_name
+        from sc_ros.data.rigs import check_rig_name
 
         try:
             check_rig_name(args.rig)
         except ValueError as e:
-            return f"--rig: {e} (names: {', '.join(RIG_NAMES)}; or a spec {SPEC_FORMAT})"
+            return f"--rig: {e}"
         if args.width is not None or args.height is not None:
             return "--rig sets the image size: leave out --width/--height"
         if args.calib_jitter:
@@ -160,8 +170,9 @@ def _validate(args) -> str | None:
         return f"--width/--height too small ({w}x{h}, need at least 64x32)"
     if args.workers < 1:
         return f"--workers must be >= 1, got {args.workers}"
-    if not 1 <= args.supersample <= 4:
-        return f"--supersample must be in 1..4, got {args.supersample}"
+    bad = check_supersample(args.supersample)
+    if bad:
+        return bad
     if not 0.0 <= args.calib_jitter < 0.2:
         return f"--calib-jitter must be in [0, 0.2), got {args.calib_jitter}"
     if args.sequence < 0:

@@ -212,8 +212,11 @@ def run(args: argparse.Namespace) -> int:
     if args.frames < 1:
         print(f"error: --frames must be >= 1, got {args.frames}", file=sys.stderr)
         return 2
-    if not 1 <= args.supersample <= 4:
-        print(f"error: --supersample must be in 1..4, got {args.supersample}", file=sys.stderr)
+    from sc_ros.data.synth_cli import check_supersample
+
+    bad = check_supersample(args.supersample)
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
         return 2
     opts = {} if args.max_input_pixels is None else {"max_input_pixels": int(args.max_input_pixels)}
     ckpt = Path(args.checkpoint or default_model_path())

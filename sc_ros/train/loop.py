@@ -206,12 +206,12 @@ def _raw_source(data: dict, cfg: ModelConfig, split: str):
         n = int(data["frames"] if split == "train" else data["val_frames"])
         opts = dict(data.get("synth") or {})
         if data.get("rig"):
-            from sc_ros.data.rigs import RIG_NAMES, SPEC_FORMAT, check_rig_name
+            from sc_ros.data.rigs import check_rig_name
 
             try:
                 check_rig_name(data["rig"])
             except ValueError as e:
-                raise ConfigError(f"data.rig: {e} (names: {', '.join(RIG_NAMES)}; or a spec {SPEC_FORMAT})") from None
+                raise ConfigError(f"data.rig: {e}") from None
             opts["rig"] = data["rig"]
         try:
             if "scene" in opts:
