@@ -135,6 +135,10 @@
     track_car_min_iou: 0.3
     # With the camera matrix, box overlaps use a Car track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_car_predict_box_misses: 2
+    # A deleted confirmed Car track is remembered this long for re-identification, its id taken by a new track confirmed near its prediction (s; 0 = off).
+    track_car_reid_max_s: 3.0
+    # Car re-identification gate in innovation standard deviations of the two predicted positions.
+    track_car_reid_sigma: 5.0
     # Matched frames before a Pedestrian track is confirmed and published (birth).
     track_pedestrian_min_hits: 2
     # Missed frames a confirmed Pedestrian track survives (death at the next).
@@ -173,6 +177,10 @@
     track_pedestrian_min_iou: 0.0
     # With the camera matrix, box overlaps use a Pedestrian track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_pedestrian_predict_box_misses: 2
+    # A deleted confirmed Pedestrian track is remembered this long for re-identification, its id taken by a new track confirmed near its prediction (s; 0 = off).
+    track_pedestrian_reid_max_s: 3.0
+    # Pedestrian re-identification gate in innovation standard deviations of the two predicted positions.
+    track_pedestrian_reid_sigma: 5.0
     # Matched frames before a Cyclist track is confirmed and published (birth).
     track_cyclist_min_hits: 2
     # Missed frames a confirmed Cyclist track survives (death at the next).
@@ -211,3 +219,7 @@
     track_cyclist_min_iou: 0.0
     # With the camera matrix, box overlaps use a Cyclist track's box carried to its predicted position once it has missed this many frames (0 = always).
     track_cyclist_predict_box_misses: 2
+    # A deleted confirmed Cyclist track is remembered this long for re-identification, its id taken by a new track confirmed near its prediction (s; 0 = off).
+    track_cyclist_reid_max_s: 3.0
+    # Cyclist re-identification gate in innovation standard deviations of the two predicted positions.
+    track_cyclist_reid_sigma: 5.0

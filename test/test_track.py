@@ -547,3 +547,53 @@ def test_a_car_detection_whose_box_misses_the_tracks_box_is_another_car():
     off.set("Car", "min_iou", 0.0)
     assert run(off)[6] == run(off)[5] != []
     assert all(f == [1] for f in run(TrackerConfig(), with_boxes=False)[1:])
+
+
+def _hidden(gap: int, x_back: float = 0.0, frames_after: int = 5):
+    """A car driving at 5 m/s away from the camera, seen for 10 frames (10 Hz), hidden for
+    ``gap`` frames, then seen again where it drove to (``x_back`` metres to the side)."""
+    out = []
+    for k in range(10 + gap + frames_after):
+        z = 15.0 + 0.5 * k
+        out.append([] if 10 <= k < 10 + gap else [car(x_back if k >= 10 else 0.0, z)])
+    return out
+
+
+def test_a_car_hidden_longer_than_max_misses_gets_its_id_back():
+    """Re-identification: a confirmed track deleted after max_misses (10) missed frames is
+    remembered for reid_max_s (3 s) after its deletion, predicted on; a track confirmed near its
+    prediction takes its id. Off (reid_max_s 0), or hidden beyond reid_max_s, or back 8 m to the side (another
+    car), it is a new track."""
+    ids = _ids(Tracker(), _hidden(15))
+    assert ids[9] == [1] and all(f == [] for f in ids[10:26])      # the new track's 1st hit: tentative
+    assert ids[-1] == [1]
+    off = TrackerConfig()
+    off.set("*", "reid_max_s", 0.0)
+    assert _ids(Tracker(off), _hidden(15))[-1] == [2]
+    assert _ids(Tracker(), _hidden(45))[-1] == [2]      # deleted at 2.0 s, back at 5.5 s: forgotten
+    assert _ids(Tracker(), _hidden(15, x_back=8.0))[-1] == [2]
+    tr = Tracker()
+    _ids(tr, _hidden(15)[:21])                                      # the 11th miss: deleted
+    assert len(tr) == 0 and tr.lost.ids.tolist() == [1]
+    tr.reset()
+    assert len(tr.lost) == 0                                        # a reset forgets lost tracks
+
+
+def test_a_new_track_on_a_coasting_tracks_prediction_takes_its_id():
+    """The detector's box of a tracked car jumps one box width aside while its stereo position
+    holds (the box stages and min_iou refuse the pair): the detection starts a new track. Confirmed
+    within reid_sigma of the coasting track's prediction, it takes that track's id and the coasting
+    one is deleted; without re-identification the car changes id."""
+    frames = []
+    for k in range(16):
+        o = boxed(0.0, 20.0)
+        if k >= 8:
+            o.box_left = o.box_left + np.array([90.0, 0.0, 90.0, 0.0])
+        frames.append([o])
+    tr = Tracker()
+    ids = _ids(tr, frames)
+    assert ids[7] == [1] and ids[8] == [] and ids[9] == ids[-1] == [1]
+    assert len(tr) == 1 and tr.tracks()[0].hits == 16                # the two tracks' hits together
+    off = TrackerConfig()
+    off.set("*", "reid_max_s", 0.0)
+    assert _ids(Tracker(off), frames)[-1] == [2]

@@ -38,7 +38,11 @@ def _configs() -> dict[str, TrackerConfig]:
     for cfg in (default, grouped):
         cfg.set("*", "detection_min_score", 0.0)
         cfg.set("*", "min_iou", 0.0)
-    return {"default": default, "switched": b, "grouped": grouped}
+    # the three above as recorded before re-identification of lost tracks; "shipped" is the
+    # tracker's own default configuration, every stage as the node runs it
+    for cfg in (default, b, grouped):
+        cfg.set("*", "reid_max_s", 0.0)
+    return {"default": default, "switched": b, "grouped": grouped, "shipped": TrackerConfig()}
 
 
 def _box(cls: str, x: float, y: float, z: float) -> np.ndarray:
@@ -173,6 +177,10 @@ def test_reference_scene_exercises_every_stage():
         assert (live[:, 3] > 0).sum() > 100                        # coasting tracks
         assert (live[:, 4] == 0).sum() > 50                        # tentative tracks
     assert len(ref["default/published/ints"]) != len(ref["switched/published/ints"])
+    # re-identification ("shipped"): an id published again after more missed frames than
+    # max_misses (10), i.e. after its track was deleted
+    pub = ref["shipped/published/ints"]
+    assert max(np.diff(pub[pub[:, 1] == i, 0]).max(initial=0) for i in np.unique(pub[:, 1])) > 11
 
 
 if __name__ == "__main__":

@@ -69,6 +69,10 @@ TRACK_PARAM_SPECS = (
                    "2D IoU are not allowed (0 = off)"),
     TrackParamSpec("predict_box_misses", (0, 100), "with the camera matrix, box overlaps use a {cls} track's box "
                    "carried to its predicted position once it has missed this many frames (0 = always)"),
+    TrackParamSpec("reid_max_s", (0.0, 60.0), "a deleted confirmed {cls} track is remembered this long for "
+                   "re-identification, its id taken by a new track confirmed near its prediction (s; 0 = off)"),
+    TrackParamSpec("reid_sigma", (0.1, 50.0), "{cls} re-identification gate in innovation standard deviations of "
+                   "the two predicted positions"),
 )
 
 

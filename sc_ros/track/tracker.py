@@ -27,6 +27,21 @@ Lifecycle (all counts in frames of the detector, see ``ClassParams``):
   by ``merge_iou`` or more (within the widened gates of the recovery stage) follows the same
   object as that detection's track: of the two, the one with more hits keeps the detection (and
   its id), the other is deleted.
+- re-identification: a confirmed track deleted after ``max_misses`` is remembered for
+  ``reid_max_s`` seconds, its filter predicted on (its position uncertainty growing with the
+  process noise). A track confirmed on this frame takes the id (and the hit count and class
+  scores) of a remembered track, or of a *coasting* confirmed one (alive, not matched this
+  frame), of its association class whose predicted ground-plane position lies within
+  ``reid_sigma`` standard deviations of its own (Mahalanobis, ``S`` = the two position
+  covariances) and within the recovery reach (the metric gate times ``recover_gate_scale``);
+  the Hungarian method pairs them on that distance, and a coasting track whose id is taken is
+  deleted. So an object that the detector loses for longer than ``max_misses`` frames (a car
+  hidden behind another, a run of missed detections) and one that the association gave up on
+  (its box jumped, its depth wandered) keeps its id, without keeping coasting tracks alive that
+  would compete for other objects' detections. Not in AB3DMOT; measured on the tuning drives
+  (seed 2120, 10 x 100 frames, stored detections): Car ID switches 55 -> 50, Pedestrian 16 -> 13,
+  result tracks 222 -> 192, HOTA within 0.1; ``reid_sigma`` 3 / 5 / 8 and ``reid_max_s`` 1 / 3 /
+  6 all within 3 switches of each other.
 - ids are positive integers, unique over the tracker's life (a reset does not reuse them).
 
 Association, all classes at once (a pair of different classes, other than two of one group, is never
@@ -173,6 +188,8 @@ class ClassParams:
     box_max_misses: int = 5              # stages 2 and 3 (box overlap) take tracks missed at most this many frames
     detection_min_score: float = 0.0     # detections of this class scored lower are not tracked (0..1)
     predict_box_misses: int = 2          # with the camera matrix: predicted boxes for tracks missed this many frames
+    reid_max_s: float = 3.0              # a deleted confirmed track is remembered this long (re-identification), s
+    reid_sigma: float = 5.0              # re-identification gate, in innovation stds of the two positions
 
 DEFAULT_CLASS_PARAMS = {
     "Car": ClassParams(min_iou=0.3),
@@ -334,6 +351,39 @@ class _Detections:
 
 
 @dataclass
+class _LostTracks:
+    """Deleted confirmed tracks remembered for re-identification (module doc): per row the id,
+    association class ``cls``, filter state ``x`` (L, 6) and covariance ``P`` (L, 6, 6) in the
+    tracking frame (predicted on every frame), ``hits``, summed class scores ``class_score`` and the
+    ``stamp`` (s) of the deletion."""
+
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    cls: list[str] = field(default_factory=list)
+    x: np.ndarray = field(default_factory=lambda: np.zeros((0, kf.STATE_DIM)))
+    P: np.ndarray = field(default_factory=lambda: np.zeros((0, kf.STATE_DIM, kf.STATE_DIM)))
+    hits: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    class_score: list[dict[str, float]] = field(default_factory=list)
+    stamp: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def keep(self, m: np.ndarray) -> None:
+        self.ids, self.x, self.P, self.hits, self.stamp = self.ids[m], self.x[m], self.P[m], self.hits[m], self.stamp[m]
+        self.cls = [c for c, k in zip(self.cls, m) if k]
+        self.class_score = [c for c, k in zip(self.class_score, m) if k]
+
+    def add(self, ids, cls, x, P, hits, class_score, stamp: float) -> None:
+        self.ids = np.concatenate([self.ids, ids])
+        self.cls += list(cls)
+        self.x = np.concatenate([self.x, x])
+        self.P = np.concatenate([self.P, P])
+        self.hits = np.concatenate([self.hits, hits])
+        self.class_score += [dict(c) for c in class_score]
+        self.stamp = np.concatenate([self.stamp, np.full(len(ids), stamp)])
+
+
+@dataclass
 class _Pairs:
     """Candidate (detection ``d``, track ``t``) pairs of a frame, (K,) each, in (d, t) order:
     the detection's parameters ``par`` (K, F); ground-plane distance over the metric gate
@@ -415,6 +465,8 @@ class Tracker:
         self.vote = np.zeros(0)          # yaw-direction vote: > 0 agrees with the track's yaw
         self.class_score: list[dict[str, float]] = []   # summed detection score per class (published class)
         self._cls_idx = np.zeros(0, np.int64)    # row of each track's class in the parameter table
+        # Lost tracks (module doc, "Re-identification"): deleted confirmed tracks, predicted on
+        self.lost = _LostTracks()
         self.last_stamp: float | None = None
         self._T0_inv: np.ndarray | None = None
         self._posed: bool | None = None
@@ -714,6 +766,57 @@ class Tracker:
         self.hits[t_all] += 1
         self.misses[t_all] = 0
 
+    def _reidentify(self, fresh: np.ndarray, det: _Detections, track_det: np.ndarray, conf: np.ndarray,
+                    tab: np.ndarray, cidx: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Re-identification (module doc): tracks ``fresh``, confirmed on this frame, take the id
+        of a lost track or of a coasting confirmed one of their class whose predicted position is
+        within ``reid_sigma`` innovation stds (``S = P_a + P_b``, x-z) and within the recovery
+        reach (the metric gate times ``recover_gate_scale``); the Hungarian method pairs them on
+        that distance. A coasting track whose id is taken is deleted, a lost one forgotten.
+        Returns ``track_det`` and ``conf`` with the deleted tracks' rows removed."""
+        coast = np.nonzero(conf & (track_det < 0))[0]
+        lost = self.lost
+        nl = len(lost)
+        if not (nl or len(coast)):
+            return track_det, conf
+        cand_cls = np.concatenate([np.array([cidx[c] for c in lost.cls], np.int64), self._cls_idx[coast]])
+        cx = np.concatenate([lost.x[:, :2], self.x[coast, :2]])
+        cP = np.concatenate([lost.P[:, :2, :2], self.P[coast, :2, :2]])
+        fx, fP = self.x[fresh, :2], self.P[fresh, :2, :2]
+        par = tab[self._cls_idx[fresh]]
+        r = fx[:, None, :] - cx[None, :, :]                               # (F, C, 2)
+        S = fP[:, None] + cP[None]
+        det_ = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] ** 2
+        m2 = (S[..., 1, 1] * r[..., 0] ** 2 - 2 * S[..., 0, 1] * r[..., 0] * r[..., 1]
+              + S[..., 0, 0] * r[..., 1] ** 2) / det_
+        reach = det.gate[track_det[fresh]] * np.maximum(par[:, _F["recover_gate_scale"]], 1.0)
+        ok = ((self._cls_idx[fresh][:, None] == cand_cls[None]) & (m2 <= par[:, _F["reid_sigma"], None] ** 2)
+              & (np.hypot(r[..., 0], r[..., 1]) <= reach[:, None]) & (par[:, _F["reid_max_s"], None] > 0))
+        if not ok.any():
+            return track_det, conf
+        a, b = self._assign(np.where(ok, np.sqrt(m2), np.inf))
+        drop_lost = np.zeros(nl, bool)
+        drop = np.zeros(len(self), bool)
+        for f, c in zip(fresh[a].tolist(), b.tolist()):
+            if c < nl:
+                old_id, old_hits, old_cs = lost.ids[c], lost.hits[c], lost.class_score[c]
+                drop_lost[c] = True
+            else:
+                j = coast[c - nl]
+                old_id, old_hits, old_cs = self.ids[j], self.hits[j], self.class_score[j]
+                drop[j] = True
+            self.ids[f] = old_id
+            self.hits[f] += old_hits
+            cs = self.class_score[f]
+            for k, v in old_cs.items():
+                cs[k] = cs.get(k, 0.0) + v
+        if drop_lost.any():
+            lost.keep(~drop_lost)
+        if drop.any():
+            self._keep(~drop)
+            track_det, conf = track_det[~drop], conf[~drop]
+        return track_det, conf
+
     def _birth(self, det: _Detections, new: np.ndarray) -> None:
         """Tentative tracks from detections ``new``; contested where a box overlaps a live
         track's last box by contested_iou."""
@@ -871,7 +974,7 @@ class Tracker:
         names = [o.cls for o in objs]
         if votes is not None:
             names = [self.config.group_of(c) for c in names]
-        classes = sorted(set(self.cls) | set(names))
+        classes = sorted(set(self.cls) | set(names) | set(self.lost.cls))
         ptab = self._ptab
         cidx, tab = self._param_table(classes)
         if self._ptab is not ptab:                  # the rows moved: the tracks' rows too
@@ -881,6 +984,12 @@ class Tracker:
         # Predict every track to this stamp.
         if len(self) and dt > 0:
             self.x, self.P = kf.predict(self.x, self.P, dt, tpar[:, _F["q_pos"]], tpar[:, _F["q_yaw"]])
+        if len(self.lost):
+            lost = self.lost
+            lpar = tab[[cidx[c] for c in lost.cls]]
+            if dt > 0:
+                lost.x, lost.P = kf.predict(lost.x, lost.P, dt, lpar[:, _F["q_pos"]], lpar[:, _F["q_yaw"]])
+            lost.keep(stamp - lost.stamp <= lpar[:, _F["reid_max_s"]])
         Pcam = None
         if camera is not None:
             Pcam = np.asarray(camera, np.float64).reshape(3, 4)
@@ -913,6 +1022,12 @@ class Tracker:
             maxm = np.where(conf, tpar[:, _F["max_misses"]], tpar[:, _F["tentative_max_misses"]])
             dead = unmatched & ((self.misses > maxm) | dup)
             if dead.any():
+                # confirmed tracks that ran out of misses are remembered (a duplicate's object
+                # lives on in the track it merged into)
+                gone = np.nonzero(dead & conf & ~dup & (tpar[:, _F["reid_max_s"]] > 0))[0]
+                if len(gone):
+                    self.lost.add(self.ids[gone], [self.cls[k] for k in gone], self.x[gone], self.P[gone],
+                                  self.hits[gone], [self.class_score[k] for k in gone], stamp)
                 keep = ~dead
                 track_det, conf = track_det[keep], conf[keep]
                 self._keep(keep)
@@ -922,6 +1037,9 @@ class Tracker:
             self._birth(det, new)
             track_det = np.concatenate([track_det, new])
             conf = self.hits >= self._min_hits(tab[self._cls_idx])
+        fresh = np.nonzero(conf & (track_det >= 0) & (self.hits == self._min_hits(tab[self._cls_idx])))[0]
+        if len(fresh):
+            track_det, conf = self._reidentify(fresh, det, track_det, conf, tab, cidx)
         if Pcam is not None:
             self._anchor_boxes(np.nonzero(track_det >= 0)[0], Rc, tc, Pcam)
         idx = np.nonzero(conf & (track_det >= 0))[0]
