@@ -291,13 +291,15 @@ def test_pixels_behind_a_nearer_object_are_masked():
 
 def test_pedestrian_surface_model_removes_the_far_bias():
     """A person's visible body lies well inside the KITTI box (arms and stride widen it): here a
-    textured core of half the box's width and 0.3 of its length is rendered, the box labelled
-    around it. Matched as a solid box (the car's model) the depth comes out too far -- the
-    box's front faces are assumed where there is air; the Pedestrian model (core faces, torso
-    rows, central columns) finds it."""
+    textured core of the Pedestrian model's fractions of the box's width and length is rendered,
+    the box labelled around it. Matched as a solid box (the car's model) the depth comes out too
+    far -- the box's front faces are assumed where there is air; the Pedestrian model (core
+    faces, torso rows, central columns) finds it."""
     rng = np.random.default_rng(21)
     dims = np.tile((1.75, 0.66, 0.84), (3, 1))
-    core = dims * [1.0, 0.5, 0.3]
+    ped = surface_for("Pedestrian")
+    assert ped.core_l < 0.5                               # a body much shallower than its box
+    core = dims * [1.0, ped.core_w, ped.core_l]
     box_err, ped_err = [], []
     for s in range(3):
         z = rng.uniform(8.0, 22.0, 3)

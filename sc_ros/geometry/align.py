@@ -60,14 +60,24 @@ a *core* box (fractions of the box width and length, same height and centre) who
 faces give the depth offsets, and the part of the 2D box its pixels come from (row range as
 fractions of the box height from the top, and the central fraction of the column span):
 Car the whole box and its lower half (as above); Pedestrian head, torso and legs down to the
-shins (rows 0-0.75, central 80 %, a core 0.5 w x 0.3 l: a torso is about 0.25 m deep and 0.35 m
-wide in a box of about 0.84 x 0.66 m; the feet rows are left out, they hold the shadow on the
-ground; the core's faces drop the background rays that miss the body's extent. Measured against
-the former torso-only rows 0.1-0.55, central 60 %: matched pedestrians with 3D IoU >= 0.5 rose
-from 0.17 to 0.24 (60 frames, seed 557) and 0.19 to 0.30 (80 frames, seed 777), stage-4 model;
-the torso alone is often one flat colour, the legs' and head's edges fix the disparity);
-Cyclist the rider's upper body and the wheel tops (rows 0.1-0.6, central
-60 %, core 0.5 w x 0.4 l). Classes not listed (Van, Truck, ...) use the car's.
+shins (rows 0-0.75, central 80 %, a core 0.7 w x 0.2 l in a box of about 0.66 x 0.84 m: the
+shoulders' width, and the depth of the surface the rows see, whose mix of torso, arms and
+swinging legs lies nearer the box centre than a torso's 0.25 m depth suggests; the feet rows are
+left out, they hold the shadow on the ground; the core's faces drop the background rays that miss
+the body's extent. Measured against the former torso-only rows 0.1-0.55, central 60 %: matched
+pedestrians with 3D IoU >= 0.5 rose from 0.17 to 0.24 (60 frames, seed 557) and 0.19 to 0.30 (80
+frames, seed 777), stage-4 model; the torso alone is often one flat colour, the legs' and head's
+edges fix the disparity); Cyclist the rider's upper body and the wheel tops (rows 0.1-0.6,
+central 60 %, core 0.5 w x 0.15 l: the rider's back and the bike's sides, near the box's centre
+line; the wheels' ends are not in those rows). The cores are fitted on area-integrated tuning
+frames (session 20, the shipped stage-5 model, 300 KITTI-rig frames each of seeds 559 and 561;
+seed 559 chose, 561 checked). Pedestrian 0.5 x 0.3 -> 0.7 x 0.2: AP_3D@0.25 39.2 -> 44.4 and
+39.0 -> 41.6, AP_3D@0.5 16.0 -> 20.4 and 13.1 -> 11.8 (one way, then the other: a few hundred
+matched people), median |dz| beyond 30 m 0.82 -> 0.70 and 0.70 -> 0.57 m. Cyclist 0.5 x 0.4 ->
+0.5 x 0.15: the median depth error within 15 m +0.20 -> +0.07 and +0.28 -> +0.07 m (too far, by
+the difference of the cores' half lengths), AP_3D@0.5 4.9 -> 7.4 and 4.3 -> 4.4. (Earlier cores,
+0.5 x 0.3 and 0.5 x 0.4, were set by the anatomy alone.) Classes not listed (Van, Truck, ...)
+use the car's.
 5. **Re-solve**: with the new z held, x, y and theta are re-solved from the 2D measurements
    (``solver.solve_boxes(fixed_z=...)``) when they are given; otherwise the box slides along
    the viewing ray of its bottom centre (its left-image position kept) with alpha unchanged.
@@ -119,8 +129,8 @@ class SurfaceModel:
 
 BOX_SURFACE = SurfaceModel()
 CLASS_SURFACES = {
-    "Pedestrian": SurfaceModel(core_w=0.5, core_l=0.3, rows=(0.0, 0.75), cols=0.8),
-    "Cyclist": SurfaceModel(core_w=0.5, core_l=0.4, rows=(0.1, 0.6), cols=0.6),
+    "Pedestrian": SurfaceModel(core_w=0.7, core_l=0.2, rows=(0.0, 0.75), cols=0.8),
+    "Cyclist": SurfaceModel(core_w=0.5, core_l=0.15, rows=(0.1, 0.6), cols=0.6),
 }
 
 
