@@ -324,6 +324,12 @@ def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(pos, inter / np.where(pos, union, 1.0), 0.0)
 
 
+def _mahalanobis2(r0, r1, S00, S01, S11):
+    """Squared Mahalanobis distance of offsets (r0, r1) under 2x2 covariances [[S00, S01], [S01,
+    S11]] (arrays broadcast): r^T S^-1 r in closed form."""
+    return (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
+
+
 def _wrap(a):
     return (np.asarray(a, np.float64) + np.pi) % (2 * np.pi) - np.pi
 
@@ -595,7 +601,7 @@ class Tracker:
         S00 = St[:, 0] + Sd[:, 0]                                         # S = P + R (x, z)
         S01 = St[:, 1] + Sd[:, 1]
         S11 = St[:, 2] + Sd[:, 2]
-        m2 = (S11 * r0 * r0 - 2 * S01 * r0 * r1 + S00 * r1 * r1) / (S00 * S11 - S01 * S01)
+        m2 = _mahalanobis2(r0, r1, S00, S01, S11)
         par = det.par[d]
         gs = par[:, _F["gate_sigma"]]
         if self._plain_gates:
@@ -786,9 +792,7 @@ class Tracker:
         par = tab[self._cls_idx[fresh]]
         r = fx[:, None, :] - cx[None, :, :]                               # (F, C, 2)
         S = fP[:, None] + cP[None]
-        det_ = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] ** 2
-        m2 = (S[..., 1, 1] * r[..., 0] ** 2 - 2 * S[..., 0, 1] * r[..., 0] * r[..., 1]
-              + S[..., 0, 0] * r[..., 1] ** 2) / det_
+        m2 = _mahalanobis2(r[..., 0], r[..., 1], S[..., 0, 0], S[..., 0, 1], S[..., 1, 1])
         reach = det.gate[track_det[fresh]] * np.maximum(par[:, _F["recover_gate_scale"]], 1.0)
         ok = ((self._cls_idx[fresh][:, None] == cand_cls[None]) & (m2 <= par[:, _F["reid_sigma"], None] ** 2)
               & (np.hypot(r[..., 0], r[..., 1]) <= reach[:, None]) & (par[:, _F["reid_max_s"], None] > 0))
@@ -1029,15 +1033,16 @@ class Tracker:
                     self.lost.add(self.ids[gone], [self.cls[k] for k in gone], self.x[gone], self.P[gone],
                                   self.hits[gone], [self.class_score[k] for k in gone], stamp)
                 keep = ~dead
-                track_det, conf = track_det[keep], conf[keep]
+                track_det = track_det[keep]
                 self._keep(keep)
 
         new = np.nonzero(~matched)[0] if n_matched < n else ()
         if len(new):
             self._birth(det, new)
             track_det = np.concatenate([track_det, new])
-            conf = self.hits >= self._min_hits(tab[self._cls_idx])
-        fresh = np.nonzero(conf & (track_det >= 0) & (self.hits == self._min_hits(tab[self._cls_idx])))[0]
+        mh = self._min_hits(tab[self._cls_idx])
+        conf = self.hits >= mh
+        fresh = np.nonzero(conf & (track_det >= 0) & (self.hits == mh))[0]    # confirmed on this frame
         if len(fresh):
             track_det, conf = self._reidentify(fresh, det, track_det, conf, tab, cidx)
         if Pcam is not None:
@@ -1062,8 +1067,7 @@ class Tracker:
             if (ks > 0).any():
                 Pv = self.P.reshape(len(self.P), 36)[idx[:, None], _V6]           # P_v: 00, 01, 11
                 vx, vz = x[:, 3], x[:, 4]
-                mv = (Pv[:, 2] * vx * vx - 2 * Pv[:, 1] * vx * vz + Pv[:, 0] * vz * vz) / (
-                    Pv[:, 0] * Pv[:, 2] - Pv[:, 1] ** 2)
+                mv = _mahalanobis2(vx, vz, Pv[:, 0], Pv[:, 1], Pv[:, 2])
                 v_trk[mv < ks * ks] = 0.0
         vel = v_trk @ Rc
         ry = _wrap(_yaw_to_frame(Rc.T, x[:, 2]))
