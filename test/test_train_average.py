@@ -58,3 +58,21 @@ def test_mismatched_networks_and_bad_weights_are_refused_with_the_reason(tmp_pat
     assert cli_main(["average", str(a), str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt")]) == 2
     assert "missing.pt: checkpoint not found" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_a_file_written_before_a_config_field_existed_averages_with_a_newer_one(tmp_path):
+    # the shipped release stores no ``class_thresholds`` (it predates the field); a training
+    # checkpoint of today stores {} — the same config, so they average
+    a, b = _ckpt(tmp_path / "a.pt", 0), _ckpt(tmp_path / "b.pt", 1)
+    ck = read_checkpoint(a)
+    del ck["model_config"]["class_thresholds"]
+    torch.save(ck, a)
+    out = average_checkpoints([a, b], None, tmp_path / "avg.pt")
+    sa, sb, so = (read_checkpoint(p)["model"] for p in (a, b, out))
+    k = next(k for k, v in sa.items() if v.ndim == 4)
+    torch.testing.assert_close(so[k], 0.5 * sa[k] + 0.5 * sb[k])
+    ck = read_checkpoint(b)
+    ck["model_config"]["class_thresholds"] = {"Car": 0.5}                 # a real difference still refuses
+    torch.save(ck, b)
+    with pytest.raises(CheckpointError, match="differs .* class_thresholds"):
+        average_checkpoints([a, b], None, tmp_path / "x.pt")

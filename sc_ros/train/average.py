@@ -3,7 +3,7 @@
 Two fine-tunes of one network from the same starting weights usually lie in one basin of the
 loss, so the mean of their weights is itself a good network and often better than either
 (Wortsman et al. 2022, "Model soups"). Here it combined stage 5 (Car-strong) and stage 6 (a
-class mix that helped pedestrians and cyclists, but cost cars) into the shipped model
+class mix that helped pedestrians and cyclists, but cost cars), scored and not shipped
 (models/README.md, "Stage 6 + stage 5 average").
 
 Every floating-point tensor of the state dict (weights and batch-norm running statistics) is
@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from sc_ros.model.checkpoint import CheckpointError, read_checkpoint, write_checkpoint
+from sc_ros.model.config import ModelConfig
 
 # metadata carried from the first input; training state (optimiser, RNG, loss) is not
 _KEEP = ("format", "model_config", "class_names", "class_priors", "step", "epoch", "train_config", "revision",
@@ -43,10 +44,13 @@ def average_checkpoints(srcs: list[str | os.PathLike], weights: list[float] | No
     weights = [w / total for w in weights]
     cks = [read_checkpoint(s) for s in srcs]
     first = cks[0]
+    # compared as parsed configs: a file written before a field existed stores no entry for it,
+    # which means the field's default (e.g. no ``class_thresholds`` = {})
+    cfg0 = ModelConfig.from_dict(first["model_config"]).to_dict()
     for src, ck in zip(srcs[1:], cks[1:]):
-        if ck["model_config"] != first["model_config"]:
-            diff = sorted(k for k in set(ck["model_config"]) | set(first["model_config"])
-                          if ck["model_config"].get(k) != first["model_config"].get(k))
+        cfg = ModelConfig.from_dict(ck["model_config"]).to_dict()
+        if cfg != cfg0:
+            diff = sorted(k for k in set(cfg) | set(cfg0) if cfg.get(k) != cfg0.get(k))
             raise CheckpointError(f"{src}: model config differs from {srcs[0]}'s in {', '.join(diff)}")
         missing = sorted(set(first["model"]) ^ set(ck["model"]))
         if missing:
