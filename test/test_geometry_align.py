@@ -395,3 +395,28 @@ def test_pixels_hidden_in_the_right_image_are_masked():
         unmasked.append(abs(b.location[0, 2] - loc[0, 2]) if b.refined[0] else np.inf)
     assert max(masked) < 0.1, masked
     assert np.mean(unmasked) > np.mean(masked), (masked, unmasked)
+
+
+def test_a_twin_detection_neither_masks_pixels_nor_screens():
+    """The same car reported twice, with one box, the second report 1 m nearer (a person's
+    pedestrian and cyclist detections, here on a car's render): without ``twins`` the farther
+    report loses every pixel to the nearer one's box (or is screened) and stays unrefined; as
+    twins it is aligned as if alone."""
+    loc = np.array([[0.5, 1.65, 18.0]])
+    ry = np.array([0.4])
+    dims = np.tile(CAR, (1, 1))
+    left = render(CAM, "left", dims, loc, ry, seed=6)
+    right = render(CAM, "right", dims, loc, ry, seed=6)
+    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    loc0 = _slide(CAM, loc, loc[:, 2] + 1.0)
+    alone = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl)
+    two = dict(box_left=np.vstack([bl, bl]))
+    d2, l2, r2 = np.vstack([dims, dims]), np.vstack([loc0, _slide(CAM, loc, loc[:, 2] - 0.0)]), np.concatenate([ry, ry])
+    tw = np.array([[False, True], [True, False]])
+    plain = align_boxes(CAM, left, right, d2, l2, r2, **two)
+    twins = align_boxes(CAM, left, right, d2, l2, r2, twins=tw, **two)
+    assert alone.refined[0] and abs(alone.location[0, 2] - loc[0, 2]) < 0.05
+    assert not plain.refined[0]                                   # hidden behind its own twin
+    assert twins.refined[0] and not twins.occluded.any()
+    np.testing.assert_allclose(twins.location[0], alone.location[0], atol=1e-9)
+    assert twins.n_pixels[0] == alone.n_pixels[0]

@@ -79,3 +79,22 @@ def test_only_occluders_paint_the_depth_line():
     assert screen_occlusion(boxes, z, CAM.width, occluders=np.array([False, False])).tolist() == [False, False]
     with pytest.raises(ValueError, match="occluders"):
         screen_occlusion(boxes, z, CAM.width, occluders=np.array([True]))
+
+
+def test_a_twin_detection_of_the_same_object_does_not_hide_it():
+    """A person reported twice (pedestrian and cyclist, one box, depths 0.5 m apart): without
+    ``twins`` the farther report is screened as occluded by the nearer one; as twins neither
+    hides the other, while a real occluder in front of both still screens both."""
+    boxes = np.array([[500, 150, 540, 230], [501, 150, 540, 231]], dtype=float)
+    z = np.array([20.0, 20.5])
+    tw = np.array([[False, True], [True, False]])
+    assert screen_occlusion(boxes, z, CAM.width).tolist() == [False, True]
+    assert screen_occlusion(boxes, z, CAM.width, twins=tw).tolist() == [False, False]
+    wall = np.vstack([boxes, [[480, 100, 560, 240]]])            # a nearer object over both
+    tw3 = np.zeros((3, 3), bool)
+    tw3[:2, :2] = tw
+    assert screen_occlusion(wall, np.append(z, 8.0), CAM.width, twins=tw3).tolist() == [True, True, False]
+    # twins that do not paint (``occluders``) change nothing
+    paint = np.array([False, False, True])
+    assert screen_occlusion(wall, np.append(z, 8.0), CAM.width, occluders=paint, twins=tw3).tolist() == [
+        True, True, False]

@@ -391,3 +391,59 @@ def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames)
     assert 0 < sum(o.cls == "Car" for o in strict) < sum(o.cls == "Car" for o in base)
     with pytest.raises(ValueError, match="CLASS=SCORE"):
         detector.set_options(class_score_thresholds="Car")
+
+
+def test_twins_are_two_classes_of_one_group_on_one_box():
+    from sc_ros.pipeline.detector import TWIN_IOU, _twins
+
+    b = np.array([[100, 50, 130, 120], [101, 50, 130, 121], [100, 50, 130, 120], [300, 50, 330, 120]], float)
+    tw = _twins(b, ["Pedestrian", "Cyclist", "Pedestrian", "Cyclist"])
+    assert tw.tolist() == [[False, True, False, False], [True, False, True, False],
+                           [False, True, False, False], [False, False, False, False]]
+    assert _twins(b[:3], ["Car", "Car", "Pedestrian"]) is None           # one class: a real occluder
+    shifted = b[:2].copy()
+    shifted[1, [0, 2]] += 0.5 * (1 - TWIN_IOU) * 30 * 2                    # overlap below TWIN_IOU
+    assert _twins(shifted, ["Pedestrian", "Cyclist"]) is None
+
+
+def test_a_persons_pedestrian_and_cyclist_reports_do_not_occlude_each_other(detector, monkeypatch):
+    """The shipped model often reports one person as a pedestrian and as a cyclist with one box;
+    the nearer report used to screen the farther one as occluded (or mask all its pixels), so it
+    kept the solve's depth. On fixed frames (the network run once, the geometry with and without
+    the twin rule) more of those reports are refined (measured 37 of 46 against 21), and the other
+    detections stay where they were (1 of 80 moved by more than 5 cm: a person it stands behind
+    was re-aligned)."""
+    import copy
+
+    import sc_ros.pipeline.detector as D
+
+    src = SynthStereoSource(seed=SEED, n_frames=max(VRU_FRAMES) + 1)
+    works = [detector.infer(detector.prepare([s.left], [s.right], [s.camera])) for s in (src[i] for i in VRU_FRAMES)]
+
+    def finish_all():
+        out = []
+        for w in works:
+            ww = copy.copy(w)
+            ww.timing = dict(w.timing)
+            out.append(detector.finish(ww).results[0])
+        return out
+
+    with_rule = finish_all()
+    pairs = [D._twins(np.array([o.box_left for o in a]).reshape(-1, 4), [o.cls for o in a]) for a in with_rule]
+    monkeypatch.setattr(D, "TWIN_CLASSES", ())
+    without = finish_all()
+    n_twin = refined_with = refined_without = n_other = moved = 0
+    for a, b, tw in zip(with_rule, without, pairs):
+        assert [o.cls for o in a] == [o.cls for o in b]
+        in_pair = np.zeros(len(a), bool) if tw is None else tw.any(axis=1)
+        for k, (oa, ob) in enumerate(zip(a, b)):
+            if in_pair[k]:
+                n_twin += 1
+                refined_with += oa.refined
+                refined_without += ob.refined
+            else:                       # moves only where a re-aligned person hides part of it
+                n_other += 1
+                moved += not np.allclose(oa.location, ob.location, atol=0.05)
+    assert n_twin >= 20, n_twin
+    assert refined_with >= refined_without + 8, (n_twin, refined_with, refined_without)
+    assert moved <= 0.05 * n_other, (moved, n_other)

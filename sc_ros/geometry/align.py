@@ -168,7 +168,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True, pixel_budget: int = PIXEL_BUDGET,
                 surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None,
-                occluders: np.ndarray | None = None) -> AlignResult:
+                occluders: np.ndarray | None = None, twins: np.ndarray | None = None) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -186,7 +186,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     needs and leave it unrefined). ``pixel_budget``: pixels of all objects together (step 1).
     ``window_fraction`` (of the depth), ``window_min_m`` (metres), ``max_widenings``: the depth
     window and its edge rule (step 4). ``surfaces`` (N) the per-object surface models (module
-    doc; default the solid box for all). Occluded objects are returned unchanged.
+    doc; default the solid box for all). ``twins`` (N, N) bool: ``twins[i, j]`` = detection ``j``
+    is another detection of object ``i`` (``screen_occlusion``): it neither screens ``i`` nor masks
+    its pixels. Occluded objects are returned unchanged.
     """
     if not (window_fraction >= 0 and window_min_m >= 0 and window_fraction + window_min_m > 0):
         raise ValueError(f"alignment window: window_fraction {window_fraction} and window_min_m {window_min_m} "
@@ -210,7 +212,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     if occluded is not None:
         occ = np.asarray(occluded, dtype=bool).reshape(n)
     elif screen:
-        occ = screen_occlusion(bl, loc0[:, 2], camera.width, occluders=occluders)
+        occ = screen_occlusion(bl, loc0[:, 2], camera.width, occluders=occluders, twins=twins)
     else:
         occ = np.zeros(n, dtype=bool)
     unchanged = AlignResult(loc0.copy(), ry0.copy(), np.zeros(n, bool), occ, np.zeros(n), np.full(n, np.inf),
@@ -240,8 +242,9 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
         # a nearer object (whose larger disparity moves it over the pixel's match), the
         # half-occluded band beside every occluder, as wide as the two disparities' difference.
         br_all = br_meas if br_meas is not None else box2d_from_box3d(camera, c3, "right", clip=True)[0]
-        valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2])
-        valid &= ~_covered(us - fb / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2])
+        skip = None if twins is None else np.asarray(twins, dtype=bool).reshape(n, n)[idx][:, masks]
+        valid &= ~_covered(us, vs, L[:, 2], bl[masks], loc0[masks, 2], skip)
+        valid &= ~_covered(us - fb / L[:, 2:3], vs, L[:, 2], br_all[masks], loc0[masks, 2], skip)
     rows_lo = max(int(vs[valid].min()) - 2, 0) if valid.any() else 0
     rows_hi = min(int(vs[valid].max()) + 3, camera.height - 1) if valid.any() else 0
     gl = _grey_rows(left, rows_lo, rows_hi)
@@ -438,17 +441,21 @@ def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns
     return us, vs, valid
 
 
-def _covered(us, vs, z, boxes_all, z_all):
+def _covered(us, vs, z, boxes_all, z_all, skip=None):
     """(K, M): pixel (us, vs) of object k lies inside the box of another object nearer the
     camera (z smaller by more than 0.5 m) -- it may show the occluder, not object k. Left boxes
-    with left-image pixels, right boxes with the pixels' right-image positions."""
+    with left-image pixels, right boxes with the pixels' right-image positions. ``skip`` (K, J)
+    bool: box j does not cover object k (its twin)."""
     out = np.zeros(us.shape, dtype=bool)
     lo_u, hi_u = us.min(axis=1), us.max(axis=1)
     lo_v, hi_v = vs.min(axis=1), vs.max(axis=1)
     for j in np.where(np.all(np.isfinite(boxes_all), axis=1) & np.isfinite(z_all))[0]:
         b = boxes_all[j]
         # Only the farther objects whose pixel range meets box j (few pairs per frame).
-        for k in np.where((z > z_all[j] + 0.5) & (hi_u >= b[0]) & (lo_u <= b[2]) & (hi_v >= b[1]) & (lo_v <= b[3]))[0]:
+        near = (z > z_all[j] + 0.5) & (hi_u >= b[0]) & (lo_u <= b[2]) & (hi_v >= b[1]) & (lo_v <= b[3])
+        if skip is not None:
+            near &= ~skip[:, j]
+        for k in np.where(near)[0]:
             out[k] |= (us[k] >= b[0]) & (us[k] <= b[2]) & (vs[k] >= b[1]) & (vs[k] <= b[3])
     return out
 

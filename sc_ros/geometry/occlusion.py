@@ -52,7 +52,7 @@ def depth_line(box_left: np.ndarray, depth: np.ndarray, width: int) -> np.ndarra
 
 
 def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
-                     occluders: np.ndarray | None = None) -> np.ndarray:
+                     occluders: np.ndarray | None = None, twins: np.ndarray | None = None) -> np.ndarray:
     """Occluded flags (N,) bool for boxes (N, 4) (x1, y1, x2, y2 left-image pixels) at depths
     (N,) metres in an image ``width`` pixels wide (module docstring). Objects with a
     non-finite depth or a box outside the image are reported visible (nothing to judge).
@@ -61,25 +61,34 @@ def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
     is judged, but only these can hide another. The detector paints only its confident
     detections: a low-score detection (often a second, displaced box on the same car) would
     otherwise flag the real object behind it as occluded and keep it from alignment, so a lower
-    score threshold, which should only add detections, would degrade the confident ones."""
+    score threshold, which should only add detections, would degrade the confident ones.
+
+    ``twins`` (N, N) bool: ``twins[i, j]`` = detection ``j`` is another detection of object
+    ``i`` (a person reported both as a pedestrian and as a cyclist, with one box): ``j`` does not
+    hide ``i`` (object ``i`` is judged on a depth line painted without its twins; not in the
+    paper, whose detector gives one class per object)."""
     boxes = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
-    if occluders is None:
-        line = depth_line(boxes, z, width)
-    else:
-        paint = np.asarray(occluders, dtype=bool).reshape(-1)
-        if len(paint) != len(z):
-            raise ValueError(f"occluders: expected {len(z)} flags, got {len(paint)}")
-        line = depth_line(boxes[paint], z[paint], width)
+    paint = np.ones(len(z), bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(-1)
+    if len(paint) != len(z):
+        raise ValueError(f"occluders: expected {len(z)} flags, got {len(paint)}")
+    line = depth_line(boxes[paint], z[paint], width)
     c1, c2 = _columns(boxes, width)
     ok = np.isfinite(z) & (c2 >= c1)
     c1s, c2s = np.clip(c1, 0, width - 1), np.clip(c2, 0, width - 1)
+    lz = np.stack([line[c1s], line[c2s]], 1)                         # the depth line at both ends
+    if twins is not None:
+        tw = np.asarray(twins, dtype=bool).reshape(len(z), len(z)) & paint[None, :]
+        for i in np.where(tw.any(axis=1))[0]:
+            own = paint & ~tw[i]
+            li = depth_line(boxes[own], z[own], width)
+            lz[i] = li[c1s[i]], li[c2s[i]]
     with np.errstate(invalid="ignore"):
         # 0 = nothing painted there: only possible at the columns of an object that does not
-        # paint (``occluders``); a painting object's own columns always hold a depth
-        left_hidden = (line[c1s] > 0) & (line[c1s] < z)
-        right_hidden = (line[c2s] > 0) & (line[c2s] < z)
-    return ok & left_hidden & right_hidden
+        # paint (``occluders``, or whose twins alone painted there); a painting object's own
+        # columns always hold a depth
+        hidden = (lz > 0) & (lz < z[:, None])
+    return ok & hidden[:, 0] & hidden[:, 1]
 
 
 def _columns(boxes: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:

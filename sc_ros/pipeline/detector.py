@@ -40,7 +40,17 @@ Stages (timed in ``last_timing``, milliseconds):
    Objects with degenerate boxes or a solve residual above ``solve_max_residual_px`` are
    dropped and counted in ``last_timing`` (``dropped_invalid_measurements``,
    ``dropped_invalid_solves``).
-5. screening: Algorithm 1 (column depth line) flags heavily occluded objects.
+5. screening: Algorithm 1 (column depth line) flags heavily occluded objects. Only confident
+   detections (``occluder_min_score``) hide others, and *twins* never hide each other: two
+   detections of two classes of one ``TWIN_CLASSES`` group (Pedestrian + Cyclist) whose left
+   boxes overlap by ``TWIN_IOU`` (0.7) or more report one object (the model often gives a person
+   both classes with one box; the two depths differ by the classes' box lengths), so neither
+   screens the other nor masks the other's alignment pixels. Not in the paper (one class per
+   object there). Before this rule the nearer report screened the farther one or took all its
+   pixels, and the farther one kept the solve's depth: on two tuning sets (seeds 559 and 561,
+   300 KITTI-rig frames each) Cyclist AP_3D@0.5 7.37 -> 12.97 and 4.44 -> 12.88, Pedestrian
+   20.37 -> 20.45 and 11.77 -> 13.08, cars unchanged (models/README.md). Two detections of one
+   class are never twins: a car right behind another has about the same box and does hide it.
 6. alignment: dense photometric alignment on the full-resolution images, for ``screened``
    (visible objects only, the paper's method), ``all`` or ``none``, over a metric depth window
    (``align_window_fraction`` of the depth, at least ``align_window_min_m``) widened on an edge
@@ -85,6 +95,7 @@ import numpy as np
 from sc_ros.geometry import box3d
 from sc_ros.geometry.align import PIXEL_BUDGET, align_boxes, surface_for
 from sc_ros.geometry.camera import StereoCamera, depth_sigma
+from sc_ros.geometry.iou import iou_2d
 from sc_ros.geometry.keypoints import boundary_vertex_indices, perspective_keypoint_index
 from sc_ros.geometry.object3d import Object3D
 from sc_ros.geometry.occlusion import screen_occlusion
@@ -102,6 +113,9 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 SOLVE_MAX_RESIDUAL_PX = 20.0
 UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
 DEPTH_CONFIDENCE = 0.5            # module doc, step 7: weight of the depth term
+# module doc, step 5: classes whose detections on one box report one object (twins)
+TWIN_CLASSES = (("Pedestrian", "Cyclist"),)
+TWIN_IOU = 0.7
 DEPTH_TOLERANCE_FRACTION = 0.25   # of the box length (m)
 DEPTH_DISPARITY_SIGMA_PX = 0.15   # the alignment's disparity noise (px) behind s
 ALIGN_PIXEL_BUDGET = PIXEL_BUDGET  # module doc, step 6 (12000 since session 17, models/README.md)
@@ -454,7 +468,8 @@ class StereoDetector:
         timing["invalid_solves"] += int(np.sum(~good & sol.valid_measurements))
         # only confident detections hide others, in the screening and in the alignment's pixel mask
         confident = d.scores >= float(self.options["occluder_min_score"])
-        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W, occluders=confident)
+        twins = _twins(bl, [self.cfg.class_names[int(c)] for c in d.class_ids])
+        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W, occluders=confident, twins=twins)
         tc = time.perf_counter()
         refined = np.zeros(n, bool)
         mode = self.options["dense_alignment"]
@@ -476,7 +491,7 @@ class StereoDetector:
                               coarse_step_px=float(self.options["align_search_step_px"]), max_coarse=64,
                               pixel_budget=int(self.options["align_pixel_budget"]),
                               surfaces=[surface_for(self.cfg.class_names[int(c)]) for c in d.class_ids[idx]],
-                              occluders=confident[idx])
+                              occluders=confident[idx], twins=None if twins is None else twins[np.ix_(idx, idx)])
             loc = loc.copy()
             ry = ry.copy()
             loc[idx], ry[idx], refined[idx] = res.location, res.rotation_y, res.refined
@@ -502,6 +517,20 @@ class StereoDetector:
                                 alpha=alpha, keypoints=kps[i], occluded=bool(occ[i]), refined=bool(refined[i]),
                                 detection_score=float(det_score[i])))
         return out
+
+
+def _twins(box_left: np.ndarray, names: list[str]) -> np.ndarray | None:
+    """(N, N) bool: detections ``i`` and ``j`` of two classes of one ``TWIN_CLASSES`` group whose
+    left boxes overlap by ``TWIN_IOU`` or more report one object (module doc, step 5); None when
+    there are none. Two detections of one class are never twins: a car right behind another has
+    much the same box and does hide it."""
+    grp = np.array([next((g for g, cls in enumerate(TWIN_CLASSES) if c in cls), -1) for c in names])
+    if len(names) < 2 or np.count_nonzero(grp >= 0) < 2:
+        return None
+    io = iou_2d(box_left, box_left)
+    same = (grp[:, None] == grp[None, :]) & (grp[:, None] >= 0) & (np.array(names)[:, None] != np.array(names)[None])
+    tw = same & (io >= TWIN_IOU)
+    return tw if tw.any() else None
 
 
 def _mask_padding(out: dict, pre: list[Preprocessed]) -> None:
