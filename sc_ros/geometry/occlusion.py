@@ -69,6 +69,8 @@ def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
     paper, whose detector gives one class per object)."""
     boxes = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
+    if len(z) != len(boxes):
+        raise ValueError(f"depth: expected {len(boxes)} values, got {len(z)}")
     paint = np.ones(len(z), bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(-1)
     if len(paint) != len(z):
         raise ValueError(f"occluders: expected {len(z)} flags, got {len(paint)}")
