@@ -344,16 +344,23 @@ def test_bad_input():
     assert empty.location.shape == (0, 3)
 
 
+def _one_car_at_18m(seed: int):
+    """One car at 18 m, yaw 0.4, rendered in both views: its location, yaw, dims, the two images
+    and its projected left box."""
+    loc = np.array([[0.5, 1.65, 18.0]])
+    ry = np.array([0.4])
+    dims = np.tile(CAR, (1, 1))
+    left = render(CAM, "left", dims, loc, ry, seed=seed)
+    right = render(CAM, "right", dims, loc, ry, seed=seed)
+    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    return loc, ry, dims, left, right, bl
+
+
 def test_only_occluders_mask_pixels_and_share_the_budget():
     """A spurious nearer box (a low-score detection) over a car takes nothing from it when it is
     not among the ``occluders``: the car's result is the one it gets alone; as an occluder it
     masks the car's pixels and halves its share of the pixel budget."""
-    loc = np.array([[0.5, 1.65, 18.0]])
-    ry = np.array([0.4])
-    dims = np.tile(CAR, (1, 1))
-    left = render(CAM, "left", dims, loc, ry, seed=5)
-    right = render(CAM, "right", dims, loc, ry, seed=5)
-    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    loc, ry, dims, left, right, bl = _one_car_at_18m(seed=5)
     loc0 = _slide(CAM, loc, loc[:, 2] + 1.2)
     alone = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl, screen=False, pixel_budget=600)
     # the spurious one: a box over the car's left two thirds, 8 m nearer
@@ -402,12 +409,7 @@ def test_a_twin_detection_neither_masks_pixels_nor_screens():
     pedestrian and cyclist detections, here on a car's render): without ``twins`` the farther
     report loses every pixel to the nearer one's box (or is screened) and stays unrefined; as
     twins it is aligned as if alone."""
-    loc = np.array([[0.5, 1.65, 18.0]])
-    ry = np.array([0.4])
-    dims = np.tile(CAR, (1, 1))
-    left = render(CAM, "left", dims, loc, ry, seed=6)
-    right = render(CAM, "right", dims, loc, ry, seed=6)
-    bl = box2d_from_corners(CAM.project_left(corners(dims, loc, ry)), CAM.width, CAM.height)
+    loc, ry, dims, left, right, bl = _one_car_at_18m(seed=6)
     loc0 = _slide(CAM, loc, loc[:, 2] + 1.0)
     alone = align_boxes(CAM, left, right, dims, loc0, ry, box_left=bl)
     two = dict(box_left=np.vstack([bl, bl]))
