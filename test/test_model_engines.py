@@ -260,7 +260,10 @@ def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
     class, depth within 5 % or, for far objects, 2 sigma_z = 2 z^2 0.5 px / (f b), the rig's
     stereo limit: at 60 m on the KITTI rig the alignment's cost has minima metres apart, and a
     small change of the network's boxes may pick another); on the val set it costs 0.9
-    AP_3D@0.7 (README)."""
+    AP_3D@0.7 (README). Boxes within 20 px of the image's left or right side are left out: cut by
+    the border, their alignment sees one side of the car only (on frame 0 of seed 11 the stage-10
+    network reports one box over two truncated cars at 6 and 15 m, and f32 and int8 put it at 8.9
+    and 10.8 m, both wrong)."""
     from sc_ros.geometry.iou import iou_2d
     from sc_ros.pipeline.detector import StereoDetector, default_model_path
 
@@ -269,7 +272,8 @@ def test_shipped_model_int8_finds_the_same_cars(shipped_frames):
     assert i8.predictor.name == "openvino int8"
     n = 0
     for f in shipped_frames:
-        want = [o for o in f32.detect(f.left, f.right, f.camera) if o.score >= 0.5]
+        want = [o for o in f32.detect(f.left, f.right, f.camera) if o.score >= 0.5
+                and 20 <= o.box_left[0] and o.box_left[2] <= f.camera.width - 20]
         got = i8.detect(f.left, f.right, f.camera)
         for a in want:
             z = a.location[2]

@@ -39,8 +39,10 @@ def _run_frames(params: dict, frames: list[dict]) -> tuple[list[list], list[dict
 
 
 def _run_node(backend: str, frame: dict) -> tuple[list, dict, str]:
-    """(objects, timing values, node output) of one frame through a node with ``backend``."""
-    objects, values, out = _run_frames(dict(backend=backend), [frame])
+    """(objects, timing values, node output) of one frame through a node with ``backend``, in fp32:
+    on a CPU with bf16 units ``auto`` means bf16, and the two engines round bf16 differently
+    (centimetres apart after the alignment), so the same-boxes check compares fp32 runs."""
+    objects, values, out = _run_frames(dict(backend=backend, precision="fp32"), [frame])
     return objects[0], values[0], out
 
 
