@@ -31,6 +31,8 @@
     # Only detections of this centre score or more hide others (occlusion screening, alignment
     # pixel mask and pixel budget), so a lower score_threshold only adds detections.
     occluder_min_score: 0.25
+    # Occlusion screening: a nearer detection hides another only if its box covers this fraction of the other's box height in rows (0 = the paper: columns only).
+    occlusion_min_row_overlap: 0.3
     # Published score of a detection the dense alignment did not refine (occluded, window-edge minimum): its centre score times this (1 = plain centre score).
     unrefined_score_factor: 0.7
     # Weight of the depth term of the published score: times (1 - w) + w * P, P the chance that the rig resolves the box's depth to a quarter of its length (0 = off).

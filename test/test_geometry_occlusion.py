@@ -98,3 +98,43 @@ def test_a_twin_detection_of_the_same_object_does_not_hide_it():
     paint = np.array([False, False, True])
     assert screen_occlusion(wall, np.append(z, 8.0), CAM.width, occluders=paint, twins=tw3).tolist() == [
         True, True, False]
+
+
+def _person_over_a_bonnet():
+    """A pedestrian at 50 m seen over the bonnet of a car 4 m ahead in the same columns (KITTI
+    camera 1.65 m above the ground): the car's box covers the person's feet rows only."""
+    car, zc = _boxes([[0.0, 1.65, 4.0]], [0.0])
+    ped_dims = np.array([[1.75, 0.66, 0.84]])
+    c = corners(ped_dims, np.array([[0.0, 1.65, 50.0]]), np.array([0.0]))
+    ped = box2d_from_corners(CAM.project_left(c), CAM.width, CAM.height, clip=True)
+    boxes = np.concatenate([car, ped]).astype(float)
+    z = np.array([zc[0], 50.0])
+    rows = min(boxes[0, 3], boxes[1, 3]) - max(boxes[0, 1], boxes[1, 1])
+    h = boxes[1, 3] - boxes[1, 1]
+    assert boxes[0, 0] < boxes[1, 0] and boxes[1, 2] < boxes[0, 2]     # the car spans the person's columns
+    assert 0 < rows < 0.3 * h                                          # ... and a few of its rows
+    return boxes, z
+
+
+def test_a_near_box_over_few_of_a_far_objects_rows_does_not_hide_it():
+    """``min_row_overlap``: the paper's columns-only reading flags the person as occluded, the
+    row rule (0.3, the detector's default) keeps it visible; the near car stays visible."""
+    boxes, z = _person_over_a_bonnet()
+    assert screen_occlusion(boxes, z, CAM.width).tolist() == [False, True]
+    assert screen_occlusion(boxes, z, CAM.width, min_row_overlap=0.3).tolist() == [False, False]
+    rev = screen_occlusion(boxes[::-1], z[::-1], CAM.width, min_row_overlap=0.3)[::-1]
+    assert rev.tolist() == [False, False]
+    with pytest.raises(ValueError, match="min_row_overlap"):
+        screen_occlusion(boxes, z, CAM.width, min_row_overlap=1.5)
+
+
+def test_a_near_box_over_most_rows_still_hides():
+    """A car behind a car shares most of its rows with the near one: occluded under the row rule
+    too, at any threshold up to the share of rows the two boxes have in common."""
+    boxes, z = _boxes([[0.0, 1.65, 10.0], [0.3, 1.65, 25.0]], [np.pi / 2, np.pi / 2])
+    share = (min(boxes[0, 3], boxes[1, 3]) - max(boxes[0, 1], boxes[1, 1])) / (boxes[1, 3] - boxes[1, 1])
+    assert share > 0.9
+    for r in (0.3, 0.9):
+        assert screen_occlusion(boxes, z, CAM.width, min_row_overlap=r).tolist() == [False, True]
+    # a threshold above the shared rows lets the far car through
+    assert screen_occlusion(boxes, z, CAM.width, min_row_overlap=1.0).tolist() == [False, share >= 1.0]

@@ -21,6 +21,19 @@ So here ``depth_line`` has one entry per image column, and each object spans the
    visible (fully visible or occluded on one side only, which dense alignment tolerates
    because it samples between the boundary keypoints).
 
+**Rows** (``min_row_overlap``, not in the paper). The column reading assumes that a nearer
+object covering an object's columns covers its rows too. It does not for a far object seen over a
+near one: a pedestrian at 50 m stands at the horizon, over the bonnet of a car at 9 m whose box
+spans the same columns but only the pedestrian's feet rows. With ``min_row_overlap`` = r > 0 a
+nearer object hides another only where its left box covers at least r of that object's box
+height in rows; otherwise it neither paints the other's depth line nor flags it (the alignment's
+pixel mask still drops the pixels it covers). 0 = the paper's columns only. The detector uses 0.3
+(``occlusion_min_row_overlap``), measured on the tuning sets (300 KITTI-rig frames each of seeds
+559 / 561, stage-10 model, session 23), against 0: Car AP_3D@0.7 55.22 -> 55.29 / 50.30 -> 51.73,
+Pedestrian AP_3D@0.5 22.03 -> 22.36 / 19.11 -> 19.51, Cyclist 17.84 -> 19.49 / 16.06 -> 16.05 (0.5:
+Car 55.28 / 52.06, Pedestrian 21.82 / 19.48; 0.7: 55.31 / 52.26, 21.63 / 19.35); on 100 of those
+frames 9 of the 15 unrefined moderate pedestrians had been flagged by such a car.
+
 Columns are integer pixel indices: ``x1``/``x2`` are rounded and clipped to the image.
 ``z`` is the object's depth in metres (its location z). The paper writes ``depth_line[j] = z``
 for an empty entry and compares with ``<``; ties (equal depths) are therefore visible.
@@ -52,7 +65,8 @@ def depth_line(box_left: np.ndarray, depth: np.ndarray, width: int) -> np.ndarra
 
 
 def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
-                     occluders: np.ndarray | None = None, twins: np.ndarray | None = None) -> np.ndarray:
+                     occluders: np.ndarray | None = None, twins: np.ndarray | None = None,
+                     min_row_overlap: float = 0.0) -> np.ndarray:
     """Occluded flags (N,) bool for boxes (N, 4) (x1, y1, x2, y2 left-image pixels) at depths
     (N,) metres in an image ``width`` pixels wide (module docstring). Objects with a
     non-finite depth or a box outside the image are reported visible (nothing to judge).
@@ -66,29 +80,44 @@ def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
     ``twins`` (N, N) bool: ``twins[i, j]`` = detection ``j`` is another detection of object
     ``i`` (a person reported both as a pedestrian and as a cyclist, with one box): ``j`` does not
     hide ``i`` (object ``i`` is judged on a depth line painted without its twins; not in the
-    paper, whose detector gives one class per object)."""
+    paper, whose detector gives one class per object).
+
+    ``min_row_overlap`` (0..1): a painter ``j`` hides ``i`` only if their boxes share at least this
+    fraction of ``i``'s box height in rows (module doc, "Rows"; 0 = the paper)."""
     boxes = np.asarray(box_left, dtype=np.float64).reshape(-1, 4)
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
-    if len(z) != len(boxes):
-        raise ValueError(f"depth: expected {len(boxes)} values, got {len(z)}")
-    paint = np.ones(len(z), bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(-1)
-    if len(paint) != len(z):
-        raise ValueError(f"occluders: expected {len(z)} flags, got {len(paint)}")
-    line = depth_line(boxes[paint], z[paint], width)
+    n = len(z)
+    if len(boxes) != n:
+        raise ValueError(f"depth: expected {len(boxes)} values, got {n}")
+    paint = np.ones(n, bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(-1)
+    if len(paint) != n:
+        raise ValueError(f"occluders: expected {n} flags, got {len(paint)}")
+    if not 0.0 <= float(min_row_overlap) <= 1.0:
+        raise ValueError(f"min_row_overlap must be in 0..1, got {min_row_overlap!r}")
+    # allowed[i, j]: painter j takes part in object i's depth line
+    allowed = np.repeat(paint[None, :], n, axis=0)
+    if twins is not None:
+        allowed &= ~np.asarray(twins, dtype=bool).reshape(n, n)
+    if min_row_overlap > 0:
+        with np.errstate(invalid="ignore"):
+            rows = (np.minimum(boxes[:, None, 3], boxes[None, :, 3])
+                    - np.maximum(boxes[:, None, 1], boxes[None, :, 1]))
+            allowed &= rows >= min_row_overlap * np.abs(boxes[:, 3] - boxes[:, 1])[:, None]
     c1, c2 = _columns(boxes, width)
     ok = np.isfinite(z) & (c2 >= c1)
-    c1s, c2s = np.clip(c1, 0, width - 1), np.clip(c2, 0, width - 1)
-    lz = np.stack([line[c1s], line[c2s]], 1)                         # the depth line at both ends
-    if twins is not None:
-        tw = np.asarray(twins, dtype=bool).reshape(len(z), len(z)) & paint[None, :]
-        for i in np.where(tw.any(axis=1))[0]:
-            own = paint & ~tw[i]
-            li = depth_line(boxes[own], z[own], width)
-            lz[i] = li[c1s[i]], li[c2s[i]]
+    ends = np.stack([np.clip(c1, 0, width - 1), np.clip(c2, 0, width - 1)], axis=1)
+    # each object's own depth line at its two boundary columns, painted in the given order
+    # (``depth_line``'s rule, evaluated at 2N columns instead of painting N lines)
+    lz = np.zeros((n, 2))
+    for j in np.where(paint & ok)[0]:
+        cov = (ends >= c1[j]) & (ends <= c2[j]) & allowed[:, j][:, None]
+        empty = cov & (lz == 0)
+        nearer = cov & ~empty & (z[j] < lz)
+        lz[nearer] = 0.5 * (z[j] + lz[nearer])
+        lz[empty] = z[j]
     with np.errstate(invalid="ignore"):
         # 0 = nothing painted there: only possible at the columns of an object that does not
-        # paint (``occluders``, or whose twins alone painted there); a painting object's own
-        # columns always hold a depth
+        # paint (``occluders``), or whose own line holds no painter there (twins, rows)
         hidden = (lz > 0) & (lz < z[:, None])
     return ok & hidden[:, 0] & hidden[:, 1]
 

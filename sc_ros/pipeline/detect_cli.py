@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: the model's own; '' = none)")
     p.add_argument("--occluder-min-score", type=float, default=None, metavar="S",
                    help="only detections of this score or more hide others (default: the model's centre threshold)")
+    p.add_argument("--occlusion-min-row-overlap", type=float, default=None, metavar="R",
+                   help="a nearer box hides another in the occlusion screening only over this fraction of its "
+                        "rows (default 0.3; 0 = the paper's columns only)")
     p.add_argument("--unrefined-score-factor", type=float, default=None, metavar="F",
                    help="score factor of detections the alignment did not refine (default 0.7; 1 = off)")
     p.add_argument("--depth-confidence", type=float, default=None, metavar="W",
@@ -88,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
-    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "occlusion_min_row_overlap",
+              "unrefined_score_factor",
               "depth_confidence",
               "align_window_fraction", "align_window_min_m", "align_pixel_budget", "solve_max_residual_px",
               "max_input_pixels"):

@@ -113,6 +113,7 @@ _CHOICES = {"dense_alignment": ALIGN_MODES, "keypoint_strategy": KEYPOINT_STRATE
 SOLVE_MAX_RESIDUAL_PX = 20.0
 UNREFINED_SCORE_FACTOR = 0.7      # module doc, step 7
 DEPTH_CONFIDENCE = 0.5            # module doc, step 7: weight of the depth term
+OCCLUSION_MIN_ROW_OVERLAP = 0.3   # geometry.occlusion, "Rows": a nearer box hides another only over 30 % of its rows
 # module doc, step 5: classes whose detections on one box report one object (twins)
 TWIN_CLASSES = (("Pedestrian", "Cyclist"),)
 TWIN_IOU = 0.7
@@ -222,7 +223,10 @@ class StereoDetector:
     ``score_threshold`` (names the model lacks have no effect; ``""`` = the checkpoint's),
     ``unrefined_score_factor`` (0..1: the published score of a detection the alignment did not
     refine is its centre score times this; module doc, step 7), ``depth_confidence`` (0..1: the
-    weight of the depth term of the published score, 0 = off; module doc, step 7).
+    weight of the depth term of the published score, 0 = off; module doc, step 7),
+    ``occlusion_min_row_overlap`` (0..1: a nearer confident box hides another in the occlusion
+    screening only where it covers this fraction of the other's rows; 0 = the paper's columns
+    only; ``geometry.occlusion``, "Rows").
     """
 
     def __init__(self, checkpoint: str | os.PathLike, device: str = "cpu", precision: str = "auto",
@@ -266,6 +270,7 @@ class StereoDetector:
             "class_score_thresholds": dict(cfg.class_thresholds),
             "unrefined_score_factor": UNREFINED_SCORE_FACTOR,
             "depth_confidence": DEPTH_CONFIDENCE,
+            "occlusion_min_row_overlap": OCCLUSION_MIN_ROW_OVERLAP,
         }
         self.last_timing: dict[str, float] = {}
         self.set_options(**options)
@@ -294,7 +299,8 @@ class StereoDetector:
                 raise ValueError(f"max_input_pixels must be an integer >= 0 (0 = no budget), got {v!r}")
             if k == "align_pixel_budget" and (isinstance(v, bool) or not isinstance(v, int) or v < 100):
                 raise ValueError(f"align_pixel_budget must be an integer >= 100 (pixels), got {v!r}")
-            if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor", "depth_confidence") and (
+            if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor", "depth_confidence",
+                     "occlusion_min_row_overlap") and (
                     isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
                 raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
@@ -469,7 +475,8 @@ class StereoDetector:
         # only confident detections hide others, in the screening and in the alignment's pixel mask
         confident = d.scores >= float(self.options["occluder_min_score"])
         twins = _twins(bl, [self.cfg.class_names[int(c)] for c in d.class_ids])
-        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W, occluders=confident, twins=twins)
+        occ = screen_occlusion(bl, np.where(good, loc[:, 2], np.inf), W, occluders=confident, twins=twins,
+                               min_row_overlap=float(self.options["occlusion_min_row_overlap"]))
         tc = time.perf_counter()
         refined = np.zeros(n, bool)
         mode = self.options["dense_alignment"]

@@ -14,6 +14,7 @@ from sc_ros.pipeline.detector import (
     ALIGN_MODES,
     ALIGN_PIXEL_BUDGET,
     KEYPOINT_STRATEGIES,
+    OCCLUSION_MIN_ROW_OVERLAP,
     ORIENTATION_MODES,
     SOLVE_MAX_RESIDUAL_PX,
     parse_class_scores,
@@ -56,6 +57,9 @@ PARAMS: tuple[Param, ...] = (
     Param("occluder_min_score", 0.25, "Only detections of this centre score or more hide others (occlusion "
           "screening, alignment pixel mask and pixel budget), so a lower score_threshold only adds detections.",
           range=(0.0, 1.0)),
+    Param("occlusion_min_row_overlap", OCCLUSION_MIN_ROW_OVERLAP, "Occlusion screening: a nearer detection hides "
+          "another only if its box covers this fraction of the other's box height in rows (0 = the paper: columns "
+          "only).", range=(0.0, 1.0)),
     Param("unrefined_score_factor", 0.7, "Published score of a detection the dense alignment did not refine "
           "(occluded, window-edge minimum): its centre score times this (1 = plain centre score).", range=(0.0, 1.0)),
     Param("depth_confidence", 0.5, "Weight of the depth term of the published score: times (1 - w) + w * P, P the "
@@ -153,7 +157,8 @@ def validate(name: str, value: Any) -> str | None:
 DETECTOR_LOAD_OPTIONS = ("device", "backend", "precision")
 
 # Parameters that go straight to the detector's live options.
-DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "unrefined_score_factor",
+DETECTOR_OPTIONS = ("score_threshold", "class_score_thresholds", "occluder_min_score", "occlusion_min_row_overlap",
+                    "unrefined_score_factor",
                     "depth_confidence",
                     "keypoint_threshold", "max_detections", "dense_alignment", "max_input_pixels", "keypoint_strategy",
                     "orientation", "dims_refiner", "align_window_fraction", "align_window_min_m",
