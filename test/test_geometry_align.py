@@ -227,11 +227,34 @@ def test_measured_boundary_columns_bound_the_region(scenes):
     narrow = np.stack([mid - 8.0, mid + 8.0], axis=1)
     # Every pixel of the region (no subsampling), so the counts compare the regions' areas.
     full = align_boxes(CAM, left, right, dims, loc0, ry, max_pixels=10**6)
-    res_n = align_boxes(CAM, left, right, dims, loc0, ry, columns=narrow, max_pixels=10**6)
+    res_n = align_boxes(CAM, left, right, dims, loc0, ry, columns=narrow, max_pixels=10**6, min_column_span=0.0)
     assert np.all(res_n.n_pixels < full.n_pixels)
     res_nan = align_boxes(CAM, left, right, dims, loc0, ry, columns=np.full((3, 2), np.nan))
     np.testing.assert_array_equal(res_nan.location, base.location)
     np.testing.assert_array_equal(res_nan.n_pixels, base.n_pixels)
+
+
+def test_collapsed_measured_columns_give_way_to_the_projected_box(scenes):
+    """Measured boundary columns spanning less than ``min_column_span`` (default 0.5) of the
+    projected box's columns (both vertices predicted on one spot, as on small pedestrians) are
+    ignored: the result is the projected box's exactly; with the rule off the grid shrinks to a
+    sliver, and a span above the fraction is still used."""
+    left, right, dims, loc, ry, loc0 = scenes[0]
+    base = align_boxes(CAM, left, right, dims, loc0, ry)
+    uv = CAM.project_left(bottom_vertices(dims, loc0, ry))[..., 0]
+    lo, hi = uv.min(axis=1), uv.max(axis=1)
+    collapsed = np.stack([hi - 1.0, hi - 0.5], axis=1)            # half a pixel wide, at the right end
+    res = align_boxes(CAM, left, right, dims, loc0, ry, columns=collapsed)
+    np.testing.assert_array_equal(res.location, base.location)
+    np.testing.assert_array_equal(res.n_pixels, base.n_pixels)
+    off = align_boxes(CAM, left, right, dims, loc0, ry, columns=collapsed, min_column_span=0.0)
+    assert np.all(off.n_pixels < 0.1 * base.n_pixels)
+    mid, half = 0.5 * (lo + hi), 0.3 * (hi - lo)                  # 60 % of the span: measured, used
+    sixty = np.stack([mid - half, mid + half], axis=1)
+    kept = align_boxes(CAM, left, right, dims, loc0, ry, columns=sixty)
+    np.testing.assert_array_equal(kept.n_pixels, align_boxes(CAM, left, right, dims, loc0, ry, columns=sixty,
+                                                              min_column_span=0.0).n_pixels)
+    assert np.any(kept.n_pixels != base.n_pixels)
 
 
 def test_occluded_objects_left_untouched():

@@ -8,6 +8,14 @@ For every object the occlusion screening marks visible:
    projecting leftmost and rightmost). The lower half shows the body, not glass or sky.
    The boundary columns are those of the current 3D box projected, unless ``columns`` gives
    measured ones (the network's boundary-vertex predictions, the paper's "four" strategy).
+   Measured columns that span less than ``min_column_span`` (0.5) of the projected box's
+   columns are a failed prediction (both boundary vertices put on one spot: seen on small
+   pedestrians, whose grid then had 0-3 pixels and was left unrefined) and give way to the
+   projected ones. Not in the paper; measured on the tuning sets (300 KITTI-rig frames each of
+   seeds 559 / 561, stage-10 model, session 23), against no such rule: Pedestrian AP_3D@0.5
+   22.36 -> 23.65 / 19.51 -> 20.99, Cyclist 19.49 -> 21.19 / 16.05 -> 19.94, Car AP_3D@0.7 55.29
+   -> 55.30 / 51.73 -> 51.78 (0.7: 23.78 / 20.83, 21.07 / 20.18; the projected columns always:
+   Car 54.96 / 52.03, Cyclist 17.85 / 20.07).
    Pixels inside the left box of another object nearer the camera are dropped
    (``mask_occluders``): they may show the occluder, which pulls the match towards its depth.
    So are pixels whose right-image position (at the object's current depth) lies inside a
@@ -168,7 +176,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
                 fine_steps: int = 7, max_pixels: int = 2000, min_pixels: int = 30,
                 mask_occluders: bool = True, pixel_budget: int = PIXEL_BUDGET,
                 surfaces: list[SurfaceModel] | tuple[SurfaceModel, ...] | None = None,
-                occluders: np.ndarray | None = None, twins: np.ndarray | None = None) -> AlignResult:
+                occluders: np.ndarray | None = None, twins: np.ndarray | None = None,
+                min_column_span: float = 0.5) -> AlignResult:
     """Refine the depth of N objects by dense alignment (module docstring).
 
     ``dims`` (N, 3) h, w, l metres; ``location`` (N, 3) bottom centres; ``rotation_y`` (N,);
@@ -176,7 +185,8 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     ``box_right``/``u_p`` the other solver measurements, enabling the re-solve of x, y, theta;
     ``occluded`` (N,) precomputed screening flags (else ``screen`` runs Algorithm 1, or no
     screening when False); ``columns`` (N, 2) measured boundary-keypoint columns (pixels, left
-    image; a row with a non-finite entry falls back to the projected box); ``solve_rotation``
+    image; a row with a non-finite entry, or spanning less than ``min_column_span`` of the
+    projected box's columns, falls back to the projected box); ``solve_rotation``
     False holds the observation angle in the re-solve (x, y from the measurements, theta from
     alpha at the new position). ``mask_occluders`` drops pixels inside the ``box_left`` of a
     nearer object (by > 0.5 m) and those whose right-image position lies inside its right box
@@ -235,7 +245,7 @@ def align_boxes(camera: StereoCamera, left: np.ndarray, right: np.ndarray, dims:
     W = camera.width
     fb = camera.fx * camera.baseline
     br_meas = None if box_right is None else np.asarray(box_right, dtype=np.float64).reshape(n, 4)
-    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region)
+    us, vs, valid = _sample_pixels(camera, d, L, P, R, max_pixels, cols, region, min_column_span)
     masks = np.ones(n, bool) if occluders is None else np.asarray(occluders, dtype=bool).reshape(n)
     if mask_occluders:
         # Covered in either view: a pixel the left image shows may be hidden in the right one by
@@ -397,15 +407,18 @@ def _slide(camera: StereoCamera, loc: np.ndarray, z_new: np.ndarray) -> np.ndarr
     return camera.backproject_left(uv[:, 0], uv[:, 1], z_new)
 
 
-def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns=None, region=None):
+def _sample_pixels(camera: StereoCamera, dims, loc, ry, box, max_pixels, columns=None, region=None,
+                   min_column_span: float = 0.0):
     """Integer pixel grids (K, M) u, v and validity over rows ``region[:, 0:2]`` (fractions of
     each left box's height from its top; default its lower half) and the central
     ``region[:, 2]`` of the columns between the boundary keypoints (measured ``columns`` (K, 2)
-    where finite, else the projected box's), at most ``max_pixels`` per object."""
+    where finite and spanning at least ``min_column_span`` of the projected box's columns, else
+    the projected box's), at most ``max_pixels`` per object."""
     uvb = camera.project_left(bottom_vertices(dims, loc, ry))                  # (K, 4, 2)
     lo, hi = uvb[..., 0].min(axis=1), uvb[..., 0].max(axis=1)
     if columns is not None:
-        use = np.all(np.isfinite(columns), axis=1) & (columns[:, 1] > columns[:, 0])
+        use = (np.all(np.isfinite(columns), axis=1) & (columns[:, 1] > columns[:, 0])
+               & (columns[:, 1] - columns[:, 0] >= min_column_span * (hi - lo)))
         lo, hi = np.where(use, columns[:, 0], lo), np.where(use, columns[:, 1], hi)
     if region is None:
         region = np.tile([0.5, 1.0, 1.0], (len(loc), 1))
