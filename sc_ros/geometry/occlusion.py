@@ -51,16 +51,26 @@ def depth_line(box_left: np.ndarray, depth: np.ndarray, width: int) -> np.ndarra
     z = np.asarray(depth, dtype=np.float64).reshape(-1)
     if len(z) != len(boxes):
         raise ValueError(f"depth: expected {len(boxes)} values, got {len(z)}")
-    line = np.zeros(int(width))
     c1, c2 = _columns(boxes, width)
-    for i in range(len(z)):
-        if not np.isfinite(z[i]) or c2[i] < c1[i]:
-            continue
-        seg = line[c1[i]:c2[i] + 1]                       # a view: painted in place
-        empty = seg == 0
-        nearer = ~empty & (z[i] < seg)
-        seg[nearer] = 0.5 * (z[i] + seg[nearer])
-        seg[empty] = z[i]
+    painters = np.where(np.isfinite(z) & (c2 >= c1))[0]
+    return _painted(c1, c2, z, painters, np.arange(int(width))[None, :])[0]
+
+
+def _painted(c1: np.ndarray, c2: np.ndarray, z: np.ndarray, painters: np.ndarray, cols: np.ndarray,
+             allowed: np.ndarray | None = None) -> np.ndarray:
+    """The depth line (metres, 0 = nothing painted) at integer columns ``cols`` (Q, K), one row
+    per query: the objects ``painters`` (indices, in painting order) of columns ``[c1, c2]`` and
+    depth ``z`` paint it by the paper's rule (module doc, step 1). ``allowed`` (Q, N) bool: object
+    ``j`` paints query row ``q`` (default: every painter paints every row)."""
+    line = np.zeros(cols.shape)
+    for j in painters:
+        cov = (cols >= c1[j]) & (cols <= c2[j])
+        if allowed is not None:
+            cov &= allowed[:, j][:, None]
+        empty = cov & (line == 0)
+        nearer = cov & ~empty & (z[j] < line)
+        line[nearer] = 0.5 * (z[j] + line[nearer])
+        line[empty] = z[j]
     return line
 
 
@@ -106,15 +116,8 @@ def screen_occlusion(box_left: np.ndarray, depth: np.ndarray, width: int,
     c1, c2 = _columns(boxes, width)
     ok = np.isfinite(z) & (c2 >= c1)
     ends = np.stack([np.clip(c1, 0, width - 1), np.clip(c2, 0, width - 1)], axis=1)
-    # each object's own depth line at its two boundary columns, painted in the given order
-    # (``depth_line``'s rule, evaluated at 2N columns instead of painting N lines)
-    lz = np.zeros((n, 2))
-    for j in np.where(paint & ok)[0]:
-        cov = (ends >= c1[j]) & (ends <= c2[j]) & allowed[:, j][:, None]
-        empty = cov & (lz == 0)
-        nearer = cov & ~empty & (z[j] < lz)
-        lz[nearer] = 0.5 * (z[j] + lz[nearer])
-        lz[empty] = z[j]
+    # each object's own depth line at its two boundary columns (2N columns instead of N lines)
+    lz = _painted(c1, c2, z, np.where(paint & ok)[0], ends, allowed)
     with np.errstate(invalid="ignore"):
         # 0 = nothing painted there: only possible at the columns of an object that does not
         # paint (``occluders``), or whose own line holds no painter there (twins, rows)
