@@ -68,4 +68,8 @@ def test_bad_arguments_are_rejected(dataset, tmp_path):
     res = subprocess.run([SC_ROS, "detect", "--data", str(dataset), "--out", str(tmp_path / "z"), "--checkpoint",
                           str(tmp_path / "nope.pt")], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "nope.pt" in res.stderr and "Traceback" not in res.stderr
-    assert not (tmp_path / "y").exists() and not (tmp_path / "z").exists()
+    # detector options reach the detector under their parameter names, and are checked there
+    res = _detect(dataset, tmp_path / "w", "--occlusion-min-row-overlap", "1.5")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "occlusion_min_row_overlap must be a fraction of the box's rows in 0..1, got 1.5" in res.stderr
+    assert not (tmp_path / "y").exists() and not (tmp_path / "z").exists() and not (tmp_path / "w").exists()

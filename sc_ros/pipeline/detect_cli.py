@@ -14,6 +14,7 @@ from pathlib import Path
 from sc_ros.geometry.align import PIXEL_BUDGET
 from sc_ros.model.engines import BACKENDS, PRECISIONS
 from sc_ros.pipeline.detector import ALIGN_MODES, KEYPOINT_STRATEGIES, ORIENTATION_MODES
+from sc_ros.pipeline.params import DETECTOR_OPTIONS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -91,12 +92,8 @@ def run(args: argparse.Namespace) -> int:
         opts["orientation"] = args.orientation
     if args.no_dims_refiner:
         opts["dims_refiner"] = False
-    for k in ("score_threshold", "class_score_thresholds", "occluder_min_score", "occlusion_min_row_overlap",
-              "unrefined_score_factor",
-              "depth_confidence",
-              "align_window_fraction", "align_window_min_m", "align_pixel_budget", "solve_max_residual_px",
-              "max_input_pixels"):
-        if getattr(args, k) is not None:
+    for k in DETECTOR_OPTIONS:  # the options this CLI exposes under the parameter's own name
+        if getattr(args, k, None) is not None:
             opts[k] = getattr(args, k)
     if args.track:
         from sc_ros.track.files import detect_and_track

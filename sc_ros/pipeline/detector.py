@@ -302,7 +302,8 @@ class StereoDetector:
             if k in ("score_threshold", "occluder_min_score", "unrefined_score_factor", "depth_confidence",
                      "occlusion_min_row_overlap") and (
                     isinstance(v, bool) or not 0.0 <= float(v) <= 1.0):
-                raise ValueError(f"{k} must be a score in 0..1, got {v!r}")
+                what = "a fraction of the box's rows" if k == "occlusion_min_row_overlap" else "a score"
+                raise ValueError(f"{k} must be {what} in 0..1, got {v!r}")
             if k == "dims_refiner" and not isinstance(v, bool):
                 raise ValueError(f"dims_refiner must be true or false, got {v!r}")
             if k in _CHOICES and v not in _CHOICES[k]:
