@@ -310,3 +310,21 @@ def test_train_refiner_classes_option_trains_on_those_classes_only(tiny_folder, 
                  "--classes", "Car,Tram"]) == 2
     assert "Tram not among the model's classes" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_train_refiner_pools_the_examples_of_every_data_folder(tiny_folder, tmp_path):
+    """``--data`` given twice: the examples of both folders (``--limit`` per folder), and the
+    record names both."""
+    from sc_ros.cli import main
+
+    def examples(*folders):
+        out = tmp_path / f"r{len(folders)}.pt"
+        args = ["train-refiner", "--out", str(out), "--steps", "1", "--batch-size", "4", "--limit", "2"]
+        for f in folders:
+            args += ["--data", str(f)]
+        assert main(args) == 0
+        return torch.load(out, weights_only=False)["dims_refiner"]["trained"]
+
+    one, two = examples(tiny_folder), examples(tiny_folder, tiny_folder)
+    assert one["examples"] > 0 and two["examples"] == 2 * one["examples"]
+    assert two["data"] == [str(tiny_folder)] * 2

@@ -145,8 +145,10 @@ def train(data: dict[str, np.ndarray], cfg: RefinerConfig, steps: int = 3000, ba
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", help="detector checkpoint (default: the shipped model)")
-    p.add_argument("--data", required=True, help="KITTI-layout training folder (e.g. from sc-ros synth)")
-    p.add_argument("--split", default=None, help="split file or name of --data (default: every image)")
+    p.add_argument("--data", required=True, action="append",
+                   help="KITTI-layout training folder (e.g. from sc-ros synth); give it again for more folders, "
+                        "whose examples are pooled")
+    p.add_argument("--split", default=None, help="split file or name of each --data (default: every image)")
     p.add_argument("--val", default=None, help="folder to report the dims' errors on (every image)")
     p.add_argument("--out", required=True, help="output checkpoint (the input plus the refiner)")
     p.add_argument("--apply", default="h", help="comma list of the dims the detector replaces (h,w,l)")
@@ -156,7 +158,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--match-iou", type=float, default=0.5)
-    p.add_argument("--limit", type=int, default=None, help="only the first N images of --data")
+    p.add_argument("--limit", type=int, default=None, help="only the first N images of each --data")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--classes", default=None,
                    help="comma list of the model's classes to train on and apply to (default: all of them); "
@@ -193,12 +195,14 @@ def run(args: argparse.Namespace) -> int:
         cfg = RefinerConfig.from_dict({"apply": _comma_list(args.apply),
                                        "boxes": args.boxes, "classes": classes})
         t0 = time.perf_counter()
-        data = collect(det, args.data, args.split, args.limit, args.match_iou, log, tuple(classes))
-        log(f"{len(data['crops'])} training examples from {args.data} ({time.perf_counter() - t0:.0f} s)")
+        parts = [collect(det, root, args.split, args.limit, args.match_iou, log, tuple(classes))
+                 for root in args.data]
+        data = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        log(f"{len(data['crops'])} training examples from {', '.join(args.data)} ({time.perf_counter() - t0:.0f} s)")
         t1 = time.perf_counter()
         model = train(data, cfg, steps=args.steps, batch=args.batch_size, lr=args.lr, seed=args.seed, log=log)
         wall = time.perf_counter() - t1
-        record = {"data": str(args.data), "split": args.split, "examples": int(len(data["crops"])),
+        record = {"data": [str(d) for d in args.data], "split": args.split, "examples": int(len(data["crops"])),
                   "steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
                   "train_seconds": round(wall, 1), "detector": src.name}
         if args.val:
