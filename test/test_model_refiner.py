@@ -328,3 +328,110 @@ def test_train_refiner_pools_the_examples_of_every_data_folder(tiny_folder, tmp_
     one, two = examples(tiny_folder), examples(tiny_folder, tiny_folder)
     assert one["examples"] > 0 and two["examples"] == 2 * one["examples"]
     assert two["data"] == [str(tiny_folder)] * 2
+
+
+# ---- classifying refiners: which of its classes a detection is -----------------------------
+def test_class_encode_decode_round_trip_and_config():
+    cfg = R.RefinerConfig(classes=("Pedestrian", "Cyclist"), boxes=True, classify=True)
+    assert cfg.n_out == 3 + R.N_BOX + 2 and cfg.class_slice == slice(9, 11)
+    assert R.RefinerConfig.from_dict(cfg.to_dict()) == cfg
+    assert R.RefinerConfig.from_dict({"classes": ["Car"]}).classify is False      # stored before classify
+    with pytest.raises(ValueError, match="two classes or more"):
+        R.RefinerConfig.from_dict({"classes": ["Car"], "classify": True})
+    gt = np.array(["Cyclist", "Pedestrian", "Pedestrian", "Cyclist"])
+    k = R.encode_classes(gt, cfg)
+    np.testing.assert_array_equal(k, [1, 0, 0, 1])
+    out = np.zeros((4, cfg.n_out))
+    out[np.arange(4), 9 + k] = 3.0           # a logit of 3 for the encoded class
+    p = R.class_probabilities(out, cfg)
+    np.testing.assert_allclose(p.sum(1), 1.0)
+    assert (np.asarray(cfg.classes)[p.argmax(1)] == gt).all()
+    np.testing.assert_allclose(p.max(1), np.exp(3) / (np.exp(3) + 1))
+    assert R.class_probabilities(out[:, :9], R.RefinerConfig(boxes=True)) is None
+    with pytest.raises(ValueError, match="'Car'"):
+        R.encode_classes(["Car"], cfg)
+    # the logits do not change under mirroring, with or without box outputs
+    rng = np.random.default_rng(3)
+    full = rng.normal(size=(5, cfg.n_out))
+    np.testing.assert_array_equal(R.mirror_output(full, True)[:, 9:], full[:, 9:])
+    np.testing.assert_array_equal(R.mirror_output(full, True)[:, 3], -full[:, 8])
+    no_boxes = rng.normal(size=(5, 3 + 6))     # 3 dims + 6 class logits: nothing to mirror
+    np.testing.assert_array_equal(R.mirror_output(no_boxes, False), no_boxes)
+
+
+def test_training_learns_the_class_the_crops_show():
+    """A learnable toy: a bright right half of the crop means Cyclist; the dims target is zero.
+    The regression outputs stay near zero while the class is learnt."""
+    from sc_ros.train.refiner import class_accuracy, train
+
+    g = torch.Generator().manual_seed(1)
+    n = 128
+    cyc = torch.rand(n, generator=g) < 0.5
+    crops = np.full((n, 6, C.CROP_H, C.CROP_W), 60, np.uint8)
+    crops[cyc.numpy(), :, :, C.CROP_W // 2:] = 200
+    net = np.tile([1.7, 0.6, 0.9], (n, 1)).astype(np.float32)
+    cls = np.where(cyc.numpy(), "Cyclist", "Pedestrian")
+    data = {"crops": crops, "scalars": np.zeros((n, C.N_SCALARS), np.float32), "net": net, "gt": net.copy(),
+            "cls": cls}
+    cfg = R.RefinerConfig(apply=("h",), width=8, classes=("Pedestrian", "Cyclist"), classify=True)
+    model = train(data, cfg, steps=60, batch=32, lr=3e-3, seed=0, class_weight=1.0)
+    out = R.predict(model, crops, data["scalars"])
+    acc = class_accuracy(R.class_probabilities(out, cfg), np.full(n, "Pedestrian"), cls, cfg)
+    assert acc["refiner"] == 1.0 and acc["network"] == pytest.approx(float(np.mean(cls == "Pedestrian")))
+    assert np.abs(out[:, :3]).max() < 0.05
+
+
+def test_a_classifying_refiner_scales_each_detection_by_its_own_class(tmp_path):
+    """A Pedestrian + Cyclist refiner whose class logits say 1 : 3 (and whose other outputs are
+    zero) multiplies pedestrians' scores by 0.25 and cyclists' by 0.75, against the same refiner
+    without classes; cars (another refiner) and every box stay as they were."""
+    from sc_ros.data.synth import SynthStereoSource
+    from sc_ros.model.checkpoint import write_checkpoint
+    from sc_ros.pipeline.detector import StereoDetector, default_model_path
+
+    ck = torch.load(default_model_path(), weights_only=False)
+    plain = R.RefinerConfig(classes=("Pedestrian", "Cyclist"), boxes=True)
+    classify = dataclasses.replace(plain, classify=True)
+
+    def write(cfg, name):
+        m = R.DimsRefiner(cfg)     # zero last layer: dims and boxes unchanged
+        if cfg.classify:
+            with torch.no_grad():
+                m.fc[-1].bias[cfg.class_slice] = torch.tensor([0.0, float(np.log(3.0))])
+        entry = {"config": cfg.to_dict(), "trained": {}, "state": m.state_dict()}
+        return write_checkpoint(tmp_path / name, dict(ck, dims_refiner=[ck["dims_refiner"][0], entry]))
+
+    s = SynthStereoSource(seed=31337, n_frames=2)[1]  # cars, pedestrians and cyclists
+    runs = {}
+    for name, cfg in (("plain.pt", plain), ("classify.pt", classify)):
+        det = StereoDetector(write(cfg, name), precision="fp32", dense_alignment="none", backend="torch")
+        runs[name] = det.detect(s.left, s.right, s.camera)
+    a, b = runs["plain.pt"], runs["classify.pt"]
+    assert len(a) == len(b) and {o.cls for o in a} >= {"Car", "Pedestrian"}
+    factor = {"Car": 1.0, "Pedestrian": 0.25, "Cyclist": 0.75}
+    for x, y in zip(a, b):
+        assert x.cls == y.cls and x.box_left.tolist() == y.box_left.tolist()
+        assert y.score == pytest.approx(x.score * factor[x.cls], rel=1e-5)
+        assert y.detection_score == pytest.approx(x.detection_score * factor[x.cls], rel=1e-5)
+
+
+def test_train_refiner_classify_cli_caches_its_examples(tiny_folder, tmp_path, capsys):
+    """``--classify --cache``: a refiner with class logits, its accuracy reported on --val, and a
+    second run with the same inputs loads the examples instead of collecting them."""
+    from sc_ros.cli import main
+
+    cache = tmp_path / "examples.npz"
+    args = ["train-refiner", "--data", str(tiny_folder), "--val", str(tiny_folder), "--steps", "2",
+            "--batch-size", "4", "--classes", "Pedestrian,Cyclist", "--classify", "--boxes", "--cache", str(cache)]
+    assert main(args + ["--out", str(tmp_path / "a.pt")]) == 0
+    first = capsys.readouterr().out
+    assert cache.exists() and "examples loaded" not in first and "val class:" in first
+    assert main(args + ["--out", str(tmp_path / "b.pt")]) == 0
+    assert "examples loaded from" in capsys.readouterr().out
+    a = torch.load(tmp_path / "a.pt", weights_only=False)["dims_refiner"]
+    b = torch.load(tmp_path / "b.pt", weights_only=False)["dims_refiner"]
+    assert a["config"]["classify"] and a["trained"]["examples"] == b["trained"]["examples"] > 0
+    assert 0.0 <= a["trained"]["val"]["class_accuracy"]["refiner"] <= 1.0
+    # other inputs: collected again (and the cache rewritten)
+    assert main(args[:-2] + ["--cache", str(cache), "--limit", "1", "--out", str(tmp_path / "c.pt")]) == 0
+    assert "examples loaded" not in capsys.readouterr().out

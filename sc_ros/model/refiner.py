@@ -19,6 +19,14 @@ right x1, x2; the right box keeps the left box's rows, as the decode does), each
 (GT edge - detected edge) / the box's own width (columns) or height (rows): a second-stage
 box regression at full resolution (``encode_boxes`` / ``decode_boxes``).
 
+With ``classify`` (refiners of several classes, e.g. Pedestrian + Cyclist), one logit per class
+of ``classes`` follows: which of its classes the object is, learnt from the full-resolution crops
+(a cyclist's bicycle, its metric width) where the one-stage network's class scores barely tell a
+pedestrian from a cyclist (models/README.md "A people refiner that tells cyclists from
+pedestrians"). ``class_probabilities`` decodes them (softmax); the detector multiplies a
+detection's score by the probability of its own class, so the twin of a person under the wrong
+class ranks below the right one (``StereoDetector`` step 7).
+
 Inputs (crops and scalars): :mod:`sc_ros.data.crops`.
 
 Mirror symmetry (augmentation and the averaged second pass at inference): mirroring the
@@ -55,6 +63,7 @@ class RefinerConfig:
     # pedestrian's dims and edges toward a car's. Refiners stored before the field existed were
     # all trained on the Car-only model, hence the default.
     classes: tuple[str, ...] = ("Car",)
+    classify: bool = False            # also predict which of ``classes`` the object is (module doc)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "apply": list(self.apply), "classes": list(self.classes)}
@@ -68,11 +77,21 @@ class RefinerConfig:
         classes = tuple(str(c) for c in d.get("classes", ("Car",)))
         if not classes:
             raise ValueError("refiner classes: empty (name the classes it was trained on)")
-        return cls(apply=apply, width=int(d.get("width", 32)), boxes=bool(d.get("boxes", False)), classes=classes)
+        classify = bool(d.get("classify", False))
+        if classify and len(classes) < 2:
+            raise ValueError(f"refiner classify: needs two classes or more to choose between, got {list(classes)}")
+        return cls(apply=apply, width=int(d.get("width", 32)), boxes=bool(d.get("boxes", False)), classes=classes,
+                   classify=classify)
 
     @property
     def n_out(self) -> int:
-        return 3 + (N_BOX if self.boxes else 0)
+        return 3 + (N_BOX if self.boxes else 0) + (len(self.classes) if self.classify else 0)
+
+    @property
+    def class_slice(self) -> slice:
+        """The class logits' columns of the output (empty without ``classify``)."""
+        start = 3 + (N_BOX if self.boxes else 0)
+        return slice(start, start + (len(self.classes) if self.classify else 0))
 
     def mask(self) -> np.ndarray:
         return np.array([n in self.apply for n in DIM_NAMES], np.float64)
@@ -116,9 +135,13 @@ def mirror(crops: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, to
     return m, s
 
 
-def mirror_output(out: torch.Tensor | np.ndarray):
-    """Outputs of the mirrored pair -> outputs of the original (an involution; module doc)."""
-    if out.shape[1] == 3:
+def mirror_output(out: torch.Tensor | np.ndarray, boxes: bool | None = None):
+    """Outputs of the mirrored pair -> outputs of the original (an involution; module doc).
+    ``boxes``: whether columns 3-8 are box corrections (None: outputs of 9 columns or more, as
+    before class logits existed); dims and class logits do not change under mirroring."""
+    if boxes is None:
+        boxes = out.shape[1] >= 3 + N_BOX
+    if not boxes:
         return out
     m = out.clone() if isinstance(out, torch.Tensor) else out.copy()
     m[:, 3], m[:, 5] = -out[:, 8], -out[:, 7]     # left x1, x2 <- mirrored right x2, x1
@@ -194,24 +217,63 @@ def predict(model: DimsRefiner, crops: np.ndarray, scalars: np.ndarray, batch: i
         else:
             with ctx():  # both passes in one forward
                 o = model(torch.cat([c, mc]).contiguous(memory_format=fmt), torch.cat([s, ms])).float()
-        out.append(((o[:n] + mirror_output(o[n:])) / 2).cpu().numpy())
+        out.append(((o[:n] + mirror_output(o[n:], model.cfg.boxes)) / 2).cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, model.cfg.n_out), np.float32)
+
+
+def class_probabilities(out: np.ndarray, cfg: RefinerConfig) -> np.ndarray | None:
+    """(N, len(cfg.classes)) probabilities of each of the refiner's classes (softmax of its class
+    logits), or None for a refiner without ``classify``."""
+    if not cfg.classify:
+        return None
+    z = np.asarray(out, np.float64)[:, cfg.class_slice]
+    e = np.exp(z - z.max(1, keepdims=True))
+    return e / e.sum(1, keepdims=True)
+
+
+def encode_classes(gt_classes, cfg: RefinerConfig) -> np.ndarray:
+    """Class target (N,) int64: the index of each ground-truth class name in ``cfg.classes``."""
+    index = {c: k for k, c in enumerate(cfg.classes)}
+    bad = sorted({str(c) for c in gt_classes if c not in index})
+    if bad:
+        raise ValueError(f"refiner class targets: {bad} not among its classes {list(cfg.classes)}")
+    return np.array([index[c] for c in gt_classes], np.int64)
+
+
+@dataclass
+class Refined:
+    """The refiner stage's output for N detections: dims (N, 3) m, left / right boxes (N, 4) px
+    (not clipped) and, with ``classify``, the class probabilities (N, len(classes))."""
+
+    dims: np.ndarray
+    box_left: np.ndarray
+    box_right: np.ndarray
+    class_probs: np.ndarray | None = None
+
+
+def refine_detections(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float,
+                      baseline: float, box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
+                      dims: np.ndarray, plan=None, run=None) -> Refined:
+    """The detector's stage for N detections (arguments as :func:`~sc_ros.data.crops.inputs`;
+    ``plan``, ``run`` as :func:`predict`); boxes unchanged unless ``cfg.boxes``. The refined
+    boxes are not clipped: the caller clips them to its image."""
+    box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
+    box_right = np.asarray(box_right, np.float64).reshape(-1, 4)
+    if len(box_left) == 0:
+        empty = np.zeros((0, len(model.cfg.classes))) if model.cfg.classify else None
+        return Refined(np.asarray(dims, np.float64).reshape(0, 3), box_left, box_right, empty)
+    crops, scal = inputs(left, right, fx, fy, baseline, box_left, box_right, alpha, dims)
+    corr = predict(model, crops, scal, plan=plan, run=run)
+    out_dims = decode(dims, corr[:, :3], model.cfg)
+    if model.cfg.boxes:
+        box_left, box_right = decode_boxes(box_left, box_right, corr[:, 3:3 + N_BOX])
+    return Refined(out_dims, box_left, box_right, class_probabilities(corr, model.cfg))
 
 
 def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
            box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
            dims: np.ndarray, plan=None, run=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The detector's stage: refined (dims (N, 3) m, box_left, box_right (N, 4) px) of N
-    detections (arguments as :func:`~sc_ros.data.crops.inputs`; ``plan``, ``run`` as :func:`predict`);
-    boxes unchanged unless ``cfg.boxes``. The refined boxes are not clipped: the caller clips
-    them to its image."""
-    box_left = np.asarray(box_left, np.float64).reshape(-1, 4)
-    box_right = np.asarray(box_right, np.float64).reshape(-1, 4)
-    if len(box_left) == 0:
-        return np.asarray(dims, np.float64).reshape(0, 3), box_left, box_right
-    crops, scal = inputs(left, right, fx, fy, baseline, box_left, box_right, alpha, dims)
-    corr = predict(model, crops, scal, plan=plan, run=run)
-    out_dims = decode(dims, corr[:, :3], model.cfg)
-    if model.cfg.boxes:
-        box_left, box_right = decode_boxes(box_left, box_right, corr[:, 3:])
-    return out_dims, box_left, box_right
+    """Refined (dims (N, 3) m, box_left, box_right (N, 4) px): :func:`refine_detections` without
+    the class probabilities."""
+    r = refine_detections(model, left, right, fx, fy, baseline, box_left, box_right, alpha, dims, plan, run)
+    return r.dims, r.box_left, r.box_right

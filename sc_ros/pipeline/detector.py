@@ -64,6 +64,9 @@ Stages (timed in ``last_timing``, milliseconds):
    box alike. On two tuning sets (seeds 557 and 558, KITTI rig) it raised Car AP_3D@0.7 by 1.2
    and 0.5 and AP_3D@0.5 by 1.4 and 1.5 (models/README.md). Thresholds (``score_threshold``,
    per class, ``occluder_min_score``) judge the centre score before this factor.
+   A refiner trained with ``classify`` (``sc_ros.model.refiner``) multiplies the score by its
+   probability of the detection's own class: of a Pedestrian / Cyclist twin pair the wrong
+   class drops in rank (the network's class scores barely tell the two apart). Not in the paper.
    Then the depth confidence (``depth_confidence`` w, default 0.5; 0 = off): the score is
    multiplied by ``(1 - w) + w * P``, ``P = erf(t / (sqrt(2) * s))`` the chance that the box's
    depth error stays within ``t`` = a quarter of its length (metres) when it has a standard
@@ -430,8 +433,10 @@ class StereoDetector:
         W = cam.width
         bl, br = _camera_boxes(d, s, cam)
         dims = d.dims
+        # a classifying refiner's probability of each detection's own class (step 7)
+        class_factor = np.ones(n)
         if self.refiners and self.options["dims_refiner"]:
-            from sc_ros.model.refiner import refine
+            from sc_ros.model.refiner import refine_detections
 
             # each refiner on the classes it was trained on (RefinerConfig.classes; disjoint, checked
             # at load, so no detection is refined twice)
@@ -440,8 +445,12 @@ class StereoDetector:
             for refiner, run in zip(self.refiners, self._refiner_runs):
                 on = np.array([names[int(c)] in refiner.cfg.classes for c in d.class_ids], bool)
                 if on.any():
-                    dims[on], bl[on], br[on] = refine(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on],
-                                                      br[on], d.alpha[on], d.dims[on], run=run)
+                    r = refine_detections(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on], br[on],
+                                          d.alpha[on], d.dims[on], run=run)
+                    dims[on], bl[on], br[on] = r.dims, r.box_left, r.box_right
+                    if r.class_probs is not None:
+                        own = [refiner.cfg.classes.index(names[int(c)]) for c in d.class_ids[on]]
+                        class_factor[on] = r.class_probs[np.arange(len(own)), own]
             bl, br = box3d.clip_boxes(bl, W, cam.height), box3d.clip_boxes(br, W, cam.height)
         ta = time.perf_counter()
         verts = _unscale(d.vertices, s)
@@ -515,6 +524,7 @@ class StereoDetector:
         # step 7: an unrefined 3D box is less sure than a refined one (after every threshold)
         score = d.scores if mode == "none" else np.where(refined, d.scores, d.scores * float(
             self.options["unrefined_score_factor"]))
+        score = score * class_factor
         det_score = score
         score = score * depth_confidence(loc[:, 2], dims[:, 2], cam.fx * cam.baseline,
                                          float(self.options["depth_confidence"]))
