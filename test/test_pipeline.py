@@ -238,18 +238,22 @@ def test_a_lower_score_threshold_only_adds_detections(detector, frames):
     nor thin out their pixel budget (``occluder_min_score``). Before, a threshold of 0.05 moved
     confident cars by up to 2 m on these frames."""
     extra = 0
-    detector.set_options(unrefined_score_factor=1.0, depth_confidence=0.0)  # thresholds judge the centre score
     try:
         for f in frames[:4]:
             hi, lo = _detect_under(detector, f, dict(score_threshold=0.25), dict(score_threshold=0.05))
-            kept = [o for o in lo if o.score >= 0.25]
-            extra += len(lo) - len(kept)
-            assert len(kept) == len(hi)
-            for a, b in zip(sorted(hi, key=lambda o: -o.score), sorted(kept, key=lambda o: -o.score)):
+            extra += len(lo) - len(hi)
+            # each detection of the higher threshold is in the lower one's output, unchanged (matched
+            # by class and box: the published score is not the centre score the threshold judges;
+            # the refiner's batch of crops grows, which moves its outputs by ~1e-7)
+            for a in hi:
+                same = [b for b in lo if b.cls == a.cls and np.allclose(b.box_left, a.box_left, atol=1e-4)]
+                assert len(same) == 1, (a.cls, a.box_left)
+                b = same[0]
                 np.testing.assert_allclose(b.location, a.location, atol=1e-4)
                 assert abs(b.rotation_y - a.rotation_y) < 1e-4 and b.refined == a.refined
+                assert b.score == pytest.approx(a.score, abs=1e-5)
     finally:
-        detector.set_options(score_threshold=0.25, unrefined_score_factor=0.7, depth_confidence=DEPTH_CONFIDENCE)
+        detector.set_options(score_threshold=0.25)
     assert extra > 0  # the lower threshold did add detections
 
 
@@ -337,6 +341,7 @@ def test_the_depth_confidence_scales_published_scores_only(detector, frames):
 # 22 pedestrians and 10 cyclists, occlusion <= 1, truncation <= 0.3, >= 25 px tall.
 VRU_FRAMES = (1, 3, 4, 14, 16, 17, 21, 26, 31, 32, 33, 37)
 MIN_VRU_RECALL = 0.5
+MIN_TOP_CLASS_RIGHT = 0.8
 
 
 def test_the_shipped_model_finds_pedestrians_and_cyclists(detector):
@@ -366,6 +371,42 @@ def test_the_shipped_model_finds_pedestrians_and_cyclists(detector):
     assert found["Pedestrian"][1] >= 15 and found["Cyclist"][1] >= 6, found
     for cls, (hit, n) in found.items():
         assert hit / n >= MIN_VRU_RECALL, (cls, found)
+
+
+def _top_class_right(detector, src, dims_refiner: bool) -> tuple[int, int]:
+    """(people whose best-scored Pedestrian / Cyclist detection at 2D IoU >= 0.5 has the label's
+    class, people with such a detection) over the easy people of ``VRU_FRAMES``."""
+    detector.set_options(class_score_thresholds="Pedestrian=0.15,Cyclist=0.15", dims_refiner=dims_refiner)
+    try:
+        runs = [(src[i], detector.detect(src[i].left, src[i].right, src[i].camera)) for i in VRU_FRAMES]
+    finally:
+        detector.set_options(class_score_thresholds="", dims_refiner=True)
+    right = seen = 0
+    for s, objs in runs:
+        people = [o for o in objs if o.cls in ("Pedestrian", "Cyclist")]
+        for lab in s.labels:
+            if lab.type not in ("Pedestrian", "Cyclist") or lab.occluded > 1 or lab.truncated > 0.3 \
+                    or lab.bbox[3] - lab.bbox[1] < 25 or not people:
+                continue
+            ov = iou_2d(np.array([lab.bbox]), np.array([o.box_left for o in people]))[0]
+            hits = [o for o, v in zip(people, ov) if v >= 0.5]
+            if hits:
+                seen += 1
+                right += int(max(hits, key=lambda o: o.score).cls == lab.type)
+    return right, seen
+
+
+def test_the_shipped_people_refiner_tells_cyclists_from_pedestrians(detector):
+    """The shipped Pedestrian + Cyclist refiner carries class logits (``--classify``): of the easy
+    people of ``VRU_FRAMES`` the best-scored detection on each has the right class far more often
+    with it than with the network's own class scores (refiner off; models/README.md "A people
+    refiner that tells cyclists from pedestrians")."""
+    assert detector.refiners[1].cfg.classify and detector.refiners[1].cfg.classes == ("Pedestrian", "Cyclist")
+    src = SynthStereoSource(seed=SEED, n_frames=max(VRU_FRAMES) + 1)
+    on, n_on = _top_class_right(detector, src, True)
+    off, n_off = _top_class_right(detector, src, False)
+    assert n_on >= 20 and n_off >= 20, (n_on, n_off)
+    assert on / n_on >= MIN_TOP_CLASS_RIGHT and on / n_on >= off / n_off + 0.15, (on, n_on, off, n_off)
 
 
 def test_per_class_score_thresholds_hold_each_class_to_its_own(detector, frames):

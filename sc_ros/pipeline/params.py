@@ -72,7 +72,8 @@ PARAMS: tuple[Param, ...] = (
           choices=KEYPOINT_STRATEGIES),
     Param("orientation", "network", "Box yaw: network (held at the network's angle) or solve (the paper).",
           choices=ORIENTATION_MODES),
-    Param("dims_refiner", True, "Apply the checkpoint's dimension refiner (if it has one) before the box solve."),
+    Param("dims_refiner", True, "Apply the checkpoint's refiners (if it has any) before the box solve: dims, box "
+          "edges and, for a classifying one, its class probability in the score."),
     Param("align_window_fraction", 0.15,
           "Alignment depth window half-width as a fraction of the solved depth (widened on an edge minimum).",
           range=(0.0, 1.0)),
