@@ -15,7 +15,7 @@ refiner's classes (the network often reports a person under both Pedestrian and 
 the refiner must learn which is right), and a cross-entropy term (weight ``--class-weight``)
 trains one logit per class on the matched object's class.
 
-``--cache FILE.npz`` keeps the collected examples: a second run with the same detector file,
+``--cache FILE.npz`` keeps the collected examples: a second run with the same detector (its SHA-256),
 folders, classes and matching loads them instead of running the network again (a run with
 other settings recollects and overwrites it).
 
@@ -258,7 +258,9 @@ def run(args: argparse.Namespace) -> int:
         cfg = RefinerConfig.from_dict({"apply": _comma_list(args.apply), "boxes": args.boxes, "classes": classes,
                                        "classify": args.classify})
         t0 = time.perf_counter()
-        key = {"detector": str(src.resolve()), "detector_bytes": src.stat().st_size,
+        from sc_ros.model.engines import file_sha256
+
+        key = {"detector_sha256": file_sha256(src),
                "data": [str(Path(d).resolve()) for d in args.data], "split": args.split, "limit": args.limit,
                "match_iou": args.match_iou, "classes": classes, "any_class": args.classify}
         data = _load_cache(args.cache, key) if args.cache else None
