@@ -35,11 +35,11 @@ def test_box_encode_decode_round_trip_and_mirror():
     np.testing.assert_allclose(right, gr, atol=1e-3)
     # mirror_output: an involution that leaves the dims and rows and trades the columns
     out = rng.normal(size=(10, 9)).astype(np.float32)
-    m = R.mirror_output(out)
-    np.testing.assert_array_equal(R.mirror_output(m), out)
+    m = R.mirror_output(out, True)
+    np.testing.assert_array_equal(R.mirror_output(m, True), out)
     np.testing.assert_array_equal(m[:, [0, 1, 2, 4, 6]], out[:, [0, 1, 2, 4, 6]])
     np.testing.assert_array_equal(m[:, [3, 5, 7, 8]], -out[:, [8, 7, 5, 3]])
-    assert R.mirror_output(out[:, :3]) is not None and R.mirror_output(out[:, :3]).shape == (10, 3)
+    assert R.mirror_output(out[:, :3], False) is not None and R.mirror_output(out[:, :3], False).shape == (10, 3)
 
 
 def test_mirror_output_matches_the_mirrored_pair_targets():
@@ -52,7 +52,7 @@ def test_mirror_output_matches_the_mirrored_pair_targets():
     t = R.encode_boxes(gl, gr, bl, br)
     tm = R.encode_boxes(mir(gr), mir(gl), mir(br), mir(bl))
     full = np.concatenate([np.zeros((1, 3), np.float32), t], 1)
-    np.testing.assert_allclose(R.mirror_output(np.concatenate([np.zeros((1, 3), np.float32), tm], 1)), full,
+    np.testing.assert_allclose(R.mirror_output(np.concatenate([np.zeros((1, 3), np.float32), tm], 1), True), full,
                                atol=1e-6)
 
 
@@ -130,16 +130,18 @@ def test_an_untrained_refiner_leaves_the_dims():
     img = np.full((375, 1242, 3), 90, np.uint8)
     bl = np.array([[500.0, 150.0, 600.0, 200.0], [100.0, 160.0, 180.0, 210.0]])
     dims = np.array([[1.5, 1.6, 3.9], [1.4, 1.7, 4.1]])
-    out, ol, orr = R.refine(model, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    r = R.refine(model, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    out, ol, orr = r.dims, r.box_left, r.box_right
     np.testing.assert_allclose(out, dims)
     np.testing.assert_allclose(ol, bl)
     boxes = R.DimsRefiner(R.RefinerConfig(boxes=True))
-    out, ol, orr = R.refine(boxes, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    r = R.refine(boxes, img, img, 720.0, 720.0, 0.54, bl, bl - [15, 0, 15, 0], np.zeros(2), dims)
+    out, ol, orr = r.dims, r.box_left, r.box_right
     np.testing.assert_allclose(ol, bl)
     np.testing.assert_allclose(orr, bl - [15, 0, 15, 0])
     empty = R.refine(model, img, img, 720.0, 720.0, 0.54, np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0),
                      np.zeros((0, 3)))
-    assert [e.shape for e in empty] == [(0, 3), (0, 4), (0, 4)]
+    assert [e.shape for e in (empty.dims, empty.box_left, empty.box_right)] == [(0, 3), (0, 4), (0, 4)]
 
 
 def test_training_fits_a_correction_the_crops_show():
@@ -198,8 +200,8 @@ def test_train_refiner_cli_writes_a_checkpoint_the_detector_uses(tiny_folder, tm
     det = StereoDetector(out, precision="fp32", dense_alignment="none")
     d, bl, br = det.network_detections(s.left, s.right, s.camera)
     assert len(d.scores) > 0
-    refined, rl, rr = R.refine(det.refiner, s.left, s.right, s.camera.fx, s.camera.fy, s.camera.baseline, bl, br,
-                               d.alpha, d.dims)
+    r = R.refine(det.refiner, s.left, s.right, s.camera.fx, s.camera.fy, s.camera.baseline, bl, br, d.alpha, d.dims)
+    refined, rl, rr = r.dims, r.box_left, r.box_right
     np.testing.assert_array_equal(refined[:, 2], d.dims[:, 2])
     assert np.abs(refined[:, :2] - d.dims[:, :2]).max() > 0
     assert np.abs(rl - bl).max() > 0

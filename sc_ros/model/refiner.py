@@ -84,14 +84,19 @@ class RefinerConfig:
                    classify=classify)
 
     @property
-    def n_out(self) -> int:
-        return 3 + (N_BOX if self.boxes else 0) + (len(self.classes) if self.classify else 0)
+    def box_slice(self) -> slice:
+        """The box corrections' columns of the output (empty without ``boxes``)."""
+        return slice(3, 3 + (N_BOX if self.boxes else 0))
 
     @property
     def class_slice(self) -> slice:
         """The class logits' columns of the output (empty without ``classify``)."""
-        start = 3 + (N_BOX if self.boxes else 0)
+        start = self.box_slice.stop
         return slice(start, start + (len(self.classes) if self.classify else 0))
+
+    @property
+    def n_out(self) -> int:
+        return self.class_slice.stop
 
     def mask(self) -> np.ndarray:
         return np.array([n in self.apply for n in DIM_NAMES], np.float64)
@@ -135,12 +140,10 @@ def mirror(crops: torch.Tensor, scalars: torch.Tensor) -> tuple[torch.Tensor, to
     return m, s
 
 
-def mirror_output(out: torch.Tensor | np.ndarray, boxes: bool | None = None):
+def mirror_output(out: torch.Tensor | np.ndarray, boxes: bool):
     """Outputs of the mirrored pair -> outputs of the original (an involution; module doc).
-    ``boxes``: whether columns 3-8 are box corrections (None: outputs of 9 columns or more, as
-    before class logits existed); dims and class logits do not change under mirroring."""
-    if boxes is None:
-        boxes = out.shape[1] >= 3 + N_BOX
+    ``boxes``: whether columns 3-8 are box corrections (``RefinerConfig.boxes``); dims and class
+    logits do not change under mirroring."""
     if not boxes:
         return out
     m = out.clone() if isinstance(out, torch.Tensor) else out.copy()
@@ -251,9 +254,9 @@ class Refined:
     class_probs: np.ndarray | None = None
 
 
-def refine_detections(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float,
-                      baseline: float, box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
-                      dims: np.ndarray, plan=None, run=None) -> Refined:
+def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float,
+           baseline: float, box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
+           dims: np.ndarray, plan=None, run=None) -> Refined:
     """The detector's stage for N detections (arguments as :func:`~sc_ros.data.crops.inputs`;
     ``plan``, ``run`` as :func:`predict`); boxes unchanged unless ``cfg.boxes``. The refined
     boxes are not clipped: the caller clips them to its image."""
@@ -266,14 +269,5 @@ def refine_detections(model: DimsRefiner, left: np.ndarray, right: np.ndarray, f
     corr = predict(model, crops, scal, plan=plan, run=run)
     out_dims = decode(dims, corr[:, :3], model.cfg)
     if model.cfg.boxes:
-        box_left, box_right = decode_boxes(box_left, box_right, corr[:, 3:3 + N_BOX])
+        box_left, box_right = decode_boxes(box_left, box_right, corr[:, model.cfg.box_slice])
     return Refined(out_dims, box_left, box_right, class_probabilities(corr, model.cfg))
-
-
-def refine(model: DimsRefiner, left: np.ndarray, right: np.ndarray, fx: float, fy: float, baseline: float,
-           box_left: np.ndarray, box_right: np.ndarray, alpha: np.ndarray,
-           dims: np.ndarray, plan=None, run=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Refined (dims (N, 3) m, box_left, box_right (N, 4) px): :func:`refine_detections` without
-    the class probabilities."""
-    r = refine_detections(model, left, right, fx, fy, baseline, box_left, box_right, alpha, dims, plan, run)
-    return r.dims, r.box_left, r.box_right

@@ -436,7 +436,7 @@ class StereoDetector:
         # a classifying refiner's probability of each detection's own class (step 7)
         class_factor = np.ones(n)
         if self.refiners and self.options["dims_refiner"]:
-            from sc_ros.model.refiner import refine_detections
+            from sc_ros.model.refiner import refine
 
             # each refiner on the classes it was trained on (RefinerConfig.classes; disjoint, checked
             # at load, so no detection is refined twice)
@@ -445,8 +445,8 @@ class StereoDetector:
             for refiner, run in zip(self.refiners, self._refiner_runs):
                 on = np.array([names[int(c)] in refiner.cfg.classes for c in d.class_ids], bool)
                 if on.any():
-                    r = refine_detections(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on], br[on],
-                                          d.alpha[on], d.dims[on], run=run)
+                    r = refine(refiner, left, right, cam.fx, cam.fy, cam.baseline, bl[on], br[on], d.alpha[on],
+                               d.dims[on], run=run)
                     dims[on], bl[on], br[on] = r.dims, r.box_left, r.box_right
                     if r.class_probs is not None:
                         own = [refiner.cfg.classes.index(names[int(c)]) for c in d.class_ids[on]]

@@ -258,12 +258,14 @@ def run(args: argparse.Namespace) -> int:
         cfg = RefinerConfig.from_dict({"apply": _comma_list(args.apply), "boxes": args.boxes, "classes": classes,
                                        "classify": args.classify})
         t0 = time.perf_counter()
-        from sc_ros.model.engines import file_sha256
+        key, data = None, None
+        if args.cache:  # what produced the examples (hashing the detector only when it is asked for)
+            from sc_ros.model.engines import file_sha256
 
-        key = {"detector_sha256": file_sha256(src),
-               "data": [str(Path(d).resolve()) for d in args.data], "split": args.split, "limit": args.limit,
-               "match_iou": args.match_iou, "classes": classes, "any_class": args.classify}
-        data = _load_cache(args.cache, key) if args.cache else None
+            key = {"detector_sha256": file_sha256(src),
+                   "data": [str(Path(d).resolve()) for d in args.data], "split": args.split, "limit": args.limit,
+                   "match_iou": args.match_iou, "classes": classes, "any_class": args.classify}
+            data = _load_cache(args.cache, key)
         if data is None:
             parts = [collect(det, root, args.split, args.limit, args.match_iou, log, tuple(classes), args.classify)
                      for root in args.data]
@@ -303,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
                 log(f"val class: the refiner's most probable class is right for {acc['refiner']:.3f} of "
                     f"{acc['examples']} detections (the detected class: {acc['network']:.3f})")
             if cfg.boxes:
-                bl, br = decode_boxes(v["box_left"], v["box_right"], corr[:, 3:9])
+                bl, br = decode_boxes(v["box_left"], v["box_right"], corr[:, cfg.box_slice])
                 e = median_errors(box_edges(v["box_left"], v["box_right"]), box_edges(bl, br),
                                   box_edges(v["gt_left"], v["gt_right"]), BOX_EDGES)
                 record["val"]["median_abs_box_error_px"] = e
