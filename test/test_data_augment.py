@@ -253,3 +253,39 @@ def test_a_window_over_a_tall_frame_holds_a_labelled_object():
     empty = StereoSample("3", img, img, cam, [])
     offsets = {round(float(s.camera.cy - augment.crop_or_pad(empty, rng, 640, 192).camera.cy)) for _ in range(40)}
     assert len(offsets) > 20 and min(offsets) >= 0 and max(offsets) <= 480 - 192
+
+
+def test_grey_views_are_what_the_pipeline_makes_of_a_mono8_camera(frame):
+    from types import SimpleNamespace
+
+    from msg_adapters.image import image_to_rgb
+
+    s = frame.sample
+    g = augment.grey(s)
+    assert g.left.shape == s.left.shape and g.left.dtype == np.uint8
+    for view, src in ((g.left, s.left), (g.right, s.right)):
+        np.testing.assert_array_equal(view[..., 0], view[..., 1])
+        np.testing.assert_array_equal(view[..., 0], view[..., 2])
+        mono = cv2.cvtColor(src, cv2.COLOR_RGB2GRAY)        # a mono8 camera's image of the scene
+        msg = SimpleNamespace(encoding="mono8", height=mono.shape[0], width=mono.shape[1],
+                              step=mono.shape[1], is_bigendian=0, data=mono.tobytes())
+        np.testing.assert_array_equal(view, image_to_rgb(msg))
+    assert np.abs(s.left.astype(int)[..., 0] - s.left[..., 2]).max() > 20   # the source had colour
+    assert g.labels == s.labels and g.camera is s.camera
+
+
+def test_grey_probability_in_the_training_chain(frame):
+    def is_grey(out):
+        return bool(np.array_equal(out.left[..., 0], out.left[..., 1])
+                    and np.array_equal(out.right[..., 0], out.right[..., 2]))
+
+    greys = [is_grey(augment.augment_train(frame.sample, np.random.default_rng(k), size=(640, 192),
+                                           grey_prob=0.5)) for k in range(40)]
+    assert 8 <= sum(greys) <= 32
+    assert all(is_grey(augment.augment_train(frame.sample, np.random.default_rng(k), size=(640, 192),
+                                             grey_prob=1.0)) for k in range(3))
+    for k in range(4):                 # off: the random stream of the chain before the option
+        a = augment.augment_train(frame.sample, np.random.default_rng(k), size=(640, 192))
+        b = augment.augment_train(frame.sample, np.random.default_rng(k), size=(640, 192), grey_prob=0.0)
+        assert not is_grey(a)
+        np.testing.assert_array_equal(a.left, b.left)

@@ -90,6 +90,7 @@ DEFAULTS: dict = {
         "scale_prob": 0.5,      # probability of random scaling (paper: 0.5)
         "scale_min": 0.8,
         "scale_max": 1.2,
+        "grey_prob": 0.0,       # probability of both views made grey (monochrome rigs; 0: off)
     },
     "train": {
         "epochs": 45,
@@ -256,7 +257,8 @@ class Augmenter:
 
         return augment.augment_train(sample, rng, self.size, flip_prob=float(a["flip_swap"]),
                                      scale_prob=float(a["scale_prob"]),
-                                     scale_range=(float(a["scale_min"]), float(a["scale_max"])))
+                                     scale_range=(float(a["scale_min"]), float(a["scale_max"])),
+                                     grey_prob=float(a.get("grey_prob", 0.0)))
 
 
 class PadOnly:
