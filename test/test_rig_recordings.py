@@ -52,3 +52,19 @@ def test_make_demo_records_a_rig_given_by_its_spec(tmp_path, capsys):
                  "--rig", "800x600:fx=500:b=0.1:skew=1"]) == 2
     assert "field 'skew=1' is not one of" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_mono_rig_records_mono8_and_bag_process_finds_its_cars(tmp_path):
+    """``bag make-demo --rig kitti:mono``: the images are mono8 (what a grey rig's driver
+    publishes), and ``bag process`` with the shipped model finds the recording's cars in them."""
+    bag = make_demo(str(tmp_path / "mono"), frames=3, seed=31, rig="kitti:mono")
+    with open(next((tmp_path / "mono").glob("*.mcap")), "rb") as fh:
+        imgs = [d for _s, c, _m, d in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+                if c.topic in (PRESETS["default"]["left_image"], PRESETS["default"]["right_image"])]
+    assert len(imgs) == 6 and {m.encoding for m in imgs} == {"mono8"}
+    assert {(m.width, m.height, m.step) for m in imgs} == {(1242, 375, 1242)}
+    det = StereoDetector(default_model_path(), precision="fp32")
+    summary = process(str(bag), str(tmp_path / "out"), det, BagSettings(dict(PRESETS["default"])))
+    assert summary["frames"] == 3 and summary["detections"] > 0
+    score = score_against_ground_truth(str(bag), str(tmp_path / "out"))
+    assert score["matched_cars"] >= 2 and score["median_depth_error_m"] < 2.0, score

@@ -10,6 +10,7 @@ import pytest
 from sc_ros.data import rigs
 from sc_ros.data import scene as S
 from sc_ros.data.kitti import KittiObjectDataset, write_sample
+from sc_ros.data.kitti_label import format_label_line
 from sc_ros.data.render import render_scene
 from sc_ros.data.synth import SynthConfig, frame_from_scene, generate_frame, resources
 from sc_ros.geometry.box3d import corners
@@ -226,3 +227,25 @@ def test_heatmap_peaks_in_the_padding_are_not_detections():
     hm = out["hm"].numpy()
     assert hm[0, :, :19, :62].min() == 1.0 and hm[0, :, 19:].max() == 0.0 and hm[0, :, :, 62:].max() == 0.0
     assert hm[1].min() == 1.0 and out["wh"].min() == 1.0  # a fixed-input image and other heads untouched
+
+
+def test_a_mono_rig_renders_the_luma_of_the_colour_rigs_scenes():
+    """``NAME:mono`` / ``SPEC:mono``: the same camera with grey sensors. Its frames are the colour
+    rig's frames (same scene, labels, calib) with every pixel's BT.601 luma in all three channels."""
+    spec = "800x600:fx=500:b=0.1:height=1.2"
+    for base in ("kitti", spec):
+        mono = rigs.parse_rig(base + ":mono")
+        assert mono.mono and not rigs.parse_rig(base).mono and mono.name == base + ":mono"
+        assert np.array_equal(mono.camera().P_right, rigs.parse_rig(base).camera().P_right)
+        colour = generate_frame(6, 2, SynthConfig(rig=base)).sample
+        grey = generate_frame(6, 2, SynthConfig(rig=base + ":mono")).sample
+        assert [format_label_line(lab) for lab in grey.labels] == [format_label_line(lab) for lab in colour.labels]
+        for c, g in ((colour.left, grey.left), (colour.right, grey.right)):
+            assert np.array_equal(g[..., 0], g[..., 1]) and np.array_equal(g[..., 0], g[..., 2])
+            luma = 0.299 * c[..., 0] + 0.587 * c[..., 1] + 0.114 * c[..., 2]
+            assert np.abs(g[..., 0] - luma).max() <= 1.0
+            assert colour.left.std(axis=2).mean() > 1.0     # the colour frame was not grey already
+    for bad, msg in (("kitti:mono:mono", "mono given twice"), ("random:mono", "not the draw"),
+                     ("800x600:fx=500:mono:b=0.1", "mono must be the last field"), ("mono", "unknown rig")):
+        with pytest.raises(ValueError, match=msg):
+            rigs.parse_rig(bad)

@@ -52,7 +52,8 @@ def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width:
               rate_hz: float = 10.0, rig: str | None = None, sequence: bool = False) -> Path:
     """Write ``frames`` synthetic stereo frames (generator seed ``seed``) as an MCAP rosbag2;
     ``rig`` (a preset or spec of :mod:`sc_ros.data.rigs`) replaces the KITTI-like ``width`` x ``height``
-    camera; ``sequence``: one drive with ``/odom`` (module docstring; KITTI-like camera only)."""
+    camera (a ``:mono`` rig writes ``mono8`` images); ``sequence``: one drive with ``/odom`` (module
+    docstring; KITTI-like camera only)."""
     from tqdm import tqdm
 
     from msg_adapters.odometry import to_odometry
@@ -60,10 +61,11 @@ def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width:
 
     if sequence and rig:
         raise ValueError("make_demo: a drive (sequence) uses the KITTI-like camera; leave out rig")
+    mono = False
     if rig:
         from sc_ros.data.rigs import parse_rig
 
-        parse_rig(rig)                      # a bad name or spec fails here, before the bag is opened
+        mono = parse_rig(rig).mono          # a bad name or spec fails here, before the bag is opened
     store = jazzy_typestore()
     f = RosbagsFactory(store)
     if sequence:
@@ -87,6 +89,9 @@ def make_demo(out: str, frames: int, seed: int, compressed: bool = False, width:
                 if compressed:
                     wr.write(topics[f"{side}_image"] + "/compressed", "sensor_msgs/msg/CompressedImage", t,
                              rgb_to_compressed(img, "jpeg", h, quality=92, factory=f))
+                elif mono:                  # a grey rig's driver publishes mono8
+                    wr.write(topics[f"{side}_image"], "sensor_msgs/msg/Image", t,
+                             array_to_image(np.ascontiguousarray(img[..., 0]), "mono8", h, f))
                 else:
                     wr.write(topics[f"{side}_image"], "sensor_msgs/msg/Image", t,
                              array_to_image(np.ascontiguousarray(img[..., ::-1]), "bgr8", h, f))

@@ -656,7 +656,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=int, default=375)
     p.add_argument("--rig", default=None, metavar="NAME",
                    help="a camera rig preset (kitti, hd720_b012, fhd_b030, vga_b006) or spec "
-                        "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] instead of --width/--height")
+                        "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG][:mono] instead of --width/--height")
     p.add_argument("--rate", type=float, default=10.0, help="frames per second of the recording")
     p.add_argument("--sequence", action="store_true",
                    help="one temporally coherent drive (sc_ros/data/sequence.py) with /odom (nav_msgs/Odometry)")

@@ -29,12 +29,18 @@ KITTI-like draw) and ``:pitch=`` (deg, positive = looking down; default 0), e.g.
 ``1280x960:fx=900:b=0.25:height=2.0:pitch=2`` (a pitch needs a height). The spec is the rig's name. Its values are
 checked against ``SPEC_LIMITS`` (wider than the random rigs': a spec is a real camera someone
 owns, not a training draw), each error naming the field.
+
+Monochrome rigs: a trailing ``:mono`` on a preset or a spec (``kitti:mono``,
+``1280x720:fx=700:b=0.12:mono``) is the same camera with grey sensors: the generator writes the
+luma of its colour render in all three channels (:func:`sc_ros.data.augment.grey`, what the
+pipeline makes of a ``mono8`` image), so one seed scores a model on the same scenes in colour and
+in grey.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -66,6 +72,7 @@ class Rig:
     cy: float | None = None
     camera_height: float | None = None
     pitch_deg: float | None = None
+    mono: bool = False               # grey sensors (module docstring, "Monochrome rigs")
 
     @property
     def focal_baseline(self) -> float:
@@ -74,7 +81,7 @@ class Rig:
 
     def camera(self) -> StereoCamera:
         """The rig's rectified pair (``kitti``: the generator's KITTI camera, exactly)."""
-        if self.name == "kitti":
+        if self.name.split(":")[0] == "kitti":   # the preset, or its mono variant
             from sc_ros.data.synth import synth_camera
 
             return synth_camera(self.width, self.height)
@@ -108,7 +115,7 @@ RIG_NAMES = (*PRESETS, "random", "mixed")
 # what a rig spec (parse_rig) may hold: image side px, fx px, baseline m, camera height m, |pitch| deg
 SPEC_LIMITS = {"size": (64, 8192), "fx": (50.0, 20000.0), "b": (0.01, 5.0), "height": (0.2, 6.0), "pitch": 15.0}
 _SPEC_KEYS = ("fx", "b", "cx", "cy", "height", "pitch")
-SPEC_FORMAT = "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG]"
+SPEC_FORMAT = "WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG][:mono]"
 # ``mixed``: a frame is the ``kitti`` preset with this probability, else a random rig: training that
 # keeps the benchmark camera in view while it learns the others (the KITTI rig's accuracy is a goal).
 MIXED_KITTI_SHARE = 0.5
@@ -143,6 +150,14 @@ def parse_rig(text: str) -> Rig:
     text = str(text).strip()
     if text in PRESETS:
         return PRESETS[text]
+    base, sep, last = text.rpartition(":")
+    if sep and last == "mono":
+        if base.endswith(":mono") or base == "mono":
+            raise ValueError(f"rig {text!r}: mono given twice" if base.endswith(":mono")
+                             else f"rig {text!r}: mono needs a preset or a spec before it")
+        if base in ("random", "mixed"):
+            raise ValueError(f"rig {text!r}: mono takes a preset or a spec, not the draw {base!r}")
+        return replace(parse_rig(base), name=text, mono=True)
     size, *fields = text.split(":")
     if "x" not in size:
         raise ValueError(f"unknown rig {text!r} (presets: {', '.join(PRESETS)}; or a spec {SPEC_FORMAT})")
@@ -156,8 +171,11 @@ def parse_rig(text: str) -> Rig:
     vals: dict[str, float] = {}
     for f in fields:
         key, eq, val = f.partition("=")
+        if f == "mono":
+            raise ValueError(f"rig {text!r}: mono must be the last field")
         if not eq or key not in _SPEC_KEYS:
-            raise ValueError(f"rig {text!r}: field {f!r} is not one of {', '.join(k + '=' for k in _SPEC_KEYS)}")
+            raise ValueError(f"rig {text!r}: field {f!r} is not one of {', '.join(k + '=' for k in _SPEC_KEYS)}"
+                             " or a last :mono")
         if key in vals:
             raise ValueError(f"rig {text!r}: {key}= given twice")
         try:

@@ -232,7 +232,13 @@ def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> 
                                cfg.calib_jitter)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
     scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene, mount=mount)
-    return frame_from_scene(scene, rng, res, f"{index:06d}", cfg)
+    frame = frame_from_scene(scene, rng, res, f"{index:06d}", cfg)
+    if cfg.rig is not None and rig.mono:
+        # grey sensors see the luma of the same render: the colour rig's scenes, exactly
+        from sc_ros.data.augment import grey
+
+        frame = dataclasses.replace(frame, sample=grey(frame.sample))
+    return frame
 
 
 class SynthStereoSource:

@@ -40,7 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="camera rig: a preset (kitti, hd720_b012, fhd_b030, vga_b006), 'random' (a rig per "
                         "frame: size, focal length, baseline, principal point, camera height, pitch; "
                         "sc_ros.data.rigs), 'mixed' (half the frames kitti, half random) or your own rig "
-                        "as WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] (px, m, deg); sets the image "
+                        "as WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG][:mono] (px, m, deg); sets the image "
                         "size, so not with --width/--height")
     p.add_argument("--supersample", type=int, default=3, metavar="K",
                    help="samples per pixel side: K x K samples averaged per pixel (area integration, as a camera "

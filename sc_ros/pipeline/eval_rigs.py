@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--checkpoint", help="model checkpoint (default: the shipped model)")
     p.add_argument("--rigs", default=",".join(PRESETS),
-                   help="comma-separated rig presets or specs WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG] "
+                   help="comma-separated rig presets or specs WxH:fx=F:b=B[:cx=X][:cy=Y][:height=M][:pitch=DEG][:mono] "
                         "(px, m, deg) (default: %(default)s)")
     p.add_argument("--frames", type=int, default=40, help="frames per rig (default: 40)")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="scene seed, the same for every rig")
