@@ -2,9 +2,11 @@
 conversion cache, the auto rule and the fallback when an engine package is missing.
 
 Tolerances: head outputs within ``REL_TOL`` (1e-3) of each head's own output scale (the export
-check's rule); detections of the shipped model: same count and classes, scores within 1e-4,
-boxes within 0.05 px, locations within 0.01 m, dims within 1e-3 m, yaw within 1e-3 rad
-(measured: 2e-7, 5e-3 px, 6e-4 m, 4e-5 m, 3e-6 rad).
+check's rule); detections of the shipped model: same count and classes, scores within
+``REL_TOL`` (a score is a probability: the heatmap head's scale is 1), boxes within 0.05 px,
+locations within 0.01 m, dims within 1e-3 m, yaw within 1e-3 rad (measured on AVX2 hosts: 2e-7,
+5e-3 px, 6e-4 m, 4e-5 m, 3e-6 rad; on an AVX-512 host without AMX a 0.03 pedestrian's score
+differed by 1.2e-4 for OpenVINO and ONNX Runtime alike, 2026-12-25).
 """
 
 import sys
@@ -102,7 +104,7 @@ def test_shipped_model_gives_the_same_detections(shipped_frames, backend):
         got = got_det.detect(f.left, f.right, f.camera)
         assert [o.cls for o in got] == [o.cls for o in want]
         for a, b in zip(got, want):
-            assert abs(a.score - b.score) <= 1e-4
+            assert abs(a.score - b.score) <= REL_TOL
             np.testing.assert_allclose(a.box_left, b.box_left, atol=0.05)
             np.testing.assert_allclose(a.box_right, b.box_right, atol=0.05)
             np.testing.assert_allclose(a.location, b.location, atol=0.01)
