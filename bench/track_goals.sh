@@ -3,7 +3,7 @@
 # 2121; no tuning used 2121 or 7373), the first FRAMES frames of sequences SEQS, the shipped
 # model; tracker with odometry, in the camera frame, and the detector's fresh ids.
 # Usage: [SEED=S] bench/track_goals.sh [FRAMES] [SEQS] [OUT] (defaults 40, 0000..0006,
-# out/track_goals); SC = the sc-ros command (default .venv/bin/sc-ros).
+# out/track_goals); SC = the sc-ros command (default .venv/bin/sc-ros); CKPT = another model file.
 # Detection is the slow part (~0.5-7 s a frame).
 set -e
 FRAMES=${1:-40}
@@ -12,7 +12,7 @@ OUT=${3:-out/track_goals}
 SC=${SC:-.venv/bin/sc-ros}   # e.g. SC="/path/.venv/bin/python -m sc_ros.cli" from a worktree
 SEED=${SEED:-2121}
 [ -d "$OUT/seq" ] || $SC synth --out "$OUT/seq" --sequence 10 --frames 100 --seed "$SEED" --workers 2
-[ -f "$OUT/det/${SEQS##*,}.txt" ] || $SC detect --track --data "$OUT/seq" --split "$SEQS" --limit "$FRAMES" --out "$OUT/det"
+[ -f "$OUT/det/${SEQS##*,}.txt" ] || $SC detect --track ${CKPT:+--checkpoint "$CKPT"} --data "$OUT/seq" --split "$SEQS" --limit "$FRAMES" --out "$OUT/det"
 # ground truth cut to the frames that were detected
 mkdir -p "$OUT/gt/training/label_02"
 cp -r "$OUT/seq/training/pose" "$OUT/seq/training/times" "$OUT/seq/training/calib" "$OUT/gt/training/"
