@@ -5,7 +5,8 @@ Per preset: Car AP_2D / AP_3D@0.7 / AP_3D@0.5, Pedestrian and Cyclist AP_3D@0.5 
 and the worst ratio of the median depth error of matched cars to sigma_z over the depth bins,
 on ``FRAMES`` frames of seed 9001 (no training or tuning run used it). The speed record times
 ``StereoDetector.detect`` on the hd720 frames (median over frames, after a warm-up); the same
-run's KITTI-rig speed is its baseline.
+run's KITTI-rig speed is its baseline; ``rigs.hd720_int8_frames_per_s`` the same frames with
+``precision="int8"`` (baseline: the default precision's figure).
 """
 
 from __future__ import annotations
@@ -78,6 +79,16 @@ def main() -> None:
         recs.append(record("rigs.hd720_frames_per_s", hd_fps, "frames/s", goal=5.0, better="higher",
                            baseline="rigs.kitti_frames_per_s", network_input=rows["hd720_b012"]["network_input"],
                            plan=det.predictor.plan.name))
+        # the int8 plan (OpenVINO, per-channel weights; `precision: int8`), same frames and run
+        try:
+            det8 = StereoDetector(default_model_path(), precision="int8")
+            fps8 = _speed(det8, root / "hd720_b012" / "data")
+        except (ImportError, RuntimeError, ValueError) as exc:   # no OpenVINO/NNCF here: the record says so
+            recs.append(record("rigs.hd720_int8_frames_per_s", float("nan"), "frames/s", goal=5.0,
+                               better="higher", skipped=str(exc)))
+        else:
+            recs.append(record("rigs.hd720_int8_frames_per_s", fps8, "frames/s", goal=5.0, better="higher",
+                               baseline="rigs.hd720_frames_per_s", plan=det8.predictor.plan.name))
     write_results("rigs", recs)
 
 
