@@ -244,7 +244,7 @@ def test_a_mono_rig_renders_the_luma_of_the_colour_rigs_scenes():
             assert np.array_equal(g[..., 0], g[..., 1]) and np.array_equal(g[..., 0], g[..., 2])
             luma = 0.299 * c[..., 0] + 0.587 * c[..., 1] + 0.114 * c[..., 2]
             assert np.abs(g[..., 0] - luma).max() <= 1.0
-            assert colour.left.std(axis=2).mean() > 1.0     # the colour frame was not grey already
+            assert c.std(axis=2).mean() > 1.0     # the colour view was not grey already
     for bad, msg in (("kitti:mono:mono", "mono given twice"), ("random:mono", "not the draw"),
                      ("800x600:fx=500:mono:b=0.1", "mono must be the last field"), ("mono", "unknown rig")):
         with pytest.raises(ValueError, match=msg):

@@ -152,12 +152,12 @@ def parse_rig(text: str) -> Rig:
         return PRESETS[text]
     base, sep, last = text.rpartition(":")
     if sep and last == "mono":
-        if base.endswith(":mono") or base == "mono":
-            raise ValueError(f"rig {text!r}: mono given twice" if base.endswith(":mono")
-                             else f"rig {text!r}: mono needs a preset or a spec before it")
         if base in ("random", "mixed"):
             raise ValueError(f"rig {text!r}: mono takes a preset or a spec, not the draw {base!r}")
-        return replace(parse_rig(base), name=text, mono=True)
+        rig = parse_rig(base)
+        if rig.mono:
+            raise ValueError(f"rig {text!r}: mono given twice")
+        return replace(rig, name=text, mono=True)
     size, *fields = text.split(":")
     if "x" not in size:
         raise ValueError(f"unknown rig {text!r} (presets: {', '.join(PRESETS)}; or a spec {SPEC_FORMAT})")

@@ -31,6 +31,7 @@ import numpy as np
 
 from sc_ros.data import render as R
 from sc_ros.data import scene as S
+from sc_ros.data.augment import grey
 from sc_ros.data.kitti_label import KittiLabel
 from sc_ros.data.raster import Silhouette
 from sc_ros.data.sample import StereoSample
@@ -216,14 +217,14 @@ def frame_from_scene(scene: S.Scene, rng: np.random.Generator, res: Resources, i
 def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> SynthFrame:
     """Frame ``index`` of dataset ``seed`` (deterministic; see the module docstring)."""
     cfg = config or SynthConfig()
-    mount = None
+    mount, mono = None, False
     if cfg.rig is not None:
         from sc_ros.data.rigs import frame_rig
 
         rig = frame_rig(cfg.rig, seed, index)
         cfg = dataclasses.replace(cfg, width=rig.width, height=rig.height)
         res = resources(seed, cfg)
-        cam, mount = rig.camera(), rig.mount()
+        cam, mount, mono = rig.camera(), rig.mount(), rig.mono
     else:
         res = resources(seed, cfg)
         cam = res.camera
@@ -233,10 +234,7 @@ def generate_frame(seed: int, index: int, config: SynthConfig | None = None) -> 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
     scene = S.sample_scene(rng, cam, res.bank, res.templates, cfg.scene, mount=mount)
     frame = frame_from_scene(scene, rng, res, f"{index:06d}", cfg)
-    if cfg.rig is not None and rig.mono:
-        # grey sensors see the luma of the same render: the colour rig's scenes, exactly
-        from sc_ros.data.augment import grey
-
+    if mono:  # grey sensors see the luma of the same render: the colour rig's scenes, exactly
         frame = dataclasses.replace(frame, sample=grey(frame.sample))
     return frame
 
